@@ -66,11 +66,13 @@ class HandModel(torch.nn.Module):
         posedirs (135, V*3) pose-corrective blend shapes, or an empty tensor.
         tip_rest (5, 3) fingertip rest positions (used when tip_vertex_ids is empty).
         tip_vertex_ids (5,) vertex ids of the fingertips (MANO), or empty.
+        hands_components (C, 45) PCA basis of the articulation (MANO), or empty.
+        hands_mean (45,) MANO's mean articulation (zeros for the open hand).
     """
 
     def __init__(self, *, v_template, faces, weights, j_template, name: str,
                  shapedirs=None, j_shapedirs=None, posedirs=None, tip_rest=None, tip_vertex_ids=None,
-                 dtype: torch.dtype = torch.float32):
+                 hands_components=None, hands_mean=None, dtype: torch.dtype = torch.float32):
         super().__init__()
         f = lambda x: torch.as_tensor(x, dtype=dtype)  # noqa: E731
         v = f(v_template)
@@ -83,6 +85,8 @@ class HandModel(torch.nn.Module):
         self.register_buffer("j_shapedirs", f(j_shapedirs) if j_shapedirs is not None else v.new_zeros(16, 3, 0))
         self.register_buffer("posedirs", f(posedirs) if posedirs is not None else v.new_zeros(0))
         self.register_buffer("tip_rest", f(tip_rest) if tip_rest is not None else v.new_zeros(0, 3))
+        self.register_buffer("hands_components", f(hands_components) if hands_components is not None else v.new_zeros(0, 45))
+        self.register_buffer("hands_mean", f(hands_mean).reshape(-1) if hands_mean is not None else v.new_zeros(45))
         ids = tip_vertex_ids if tip_vertex_ids is not None else []
         self.register_buffer("tip_vertex_ids", torch.as_tensor(ids, dtype=torch.int64))
         if len(self.tip_vertex_ids) != skeleton.NUM_TIPS and len(self.tip_rest) != skeleton.NUM_TIPS:
@@ -91,6 +95,28 @@ class HandModel(torch.nn.Module):
     @property
     def num_betas(self) -> int:
         return self.shapedirs.shape[-1]
+
+    def pose_from_pca(self, coeffs, flat_hand_mean: bool = False) -> torch.Tensor:
+        """45-D articulation (zero = flat hand) from MANO PCA coefficients.
+
+        Args:
+            coeffs: (B, n) or (n,) coefficients of the first n PCA components.
+            flat_hand_mean: MANO's option of that name: when False (MANO's default)
+                the coefficients are offsets from MANO's mean, relaxed hand.
+        Returns:
+            (B, 45) radians.
+        """
+        if len(self.hands_components) == 0:
+            raise DdfhoError(f"hand model '{self.name}' has no PCA pose space; pass a 45-D pose "
+                             "(PCA poses need an official MANO file)")
+        c = torch.as_tensor(coeffs, dtype=self.v_template.dtype, device=self.v_template.device)
+        c = c[None] if c.dim() == 1 else c
+        n = c.shape[-1]
+        if c.dim() != 2 or not 0 < n <= len(self.hands_components):
+            raise DdfhoError(f"PCA coefficients have shape {tuple(c.shape)}; expected (B, n) with "
+                             f"1 <= n <= {len(self.hands_components)}")
+        pose = c @ self.hands_components[:n]
+        return pose if flat_hand_mean else pose + self.hands_mean
 
     def rest_joints(self, betas: torch.Tensor | None = None) -> torch.Tensor:
         """Rest joints (B, 16, 3) for shape ``betas`` (B, S), or (1, 16, 3) without."""

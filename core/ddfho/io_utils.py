@@ -1,0 +1,45 @@
+"""Atomic file writing: a file is either absent or complete, never half-written."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike):
+    """Yield a temporary path beside ``path``; on success it replaces ``path`` atomically.
+
+    The temporary file keeps ``path``'s suffix so writers that pick a format from the
+    extension work.  On error the temporary file is removed and ``path`` is untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def write_mesh(path: str | os.PathLike, vertices, faces) -> Path:
+    """Write a triangle mesh atomically; the format follows the suffix (obj, ply, stl, glb, off)."""
+    import numpy as np
+    import trimesh
+
+    from ddfho.errors import DdfhoError
+
+    path = Path(path)
+    fmt = path.suffix.lower().lstrip(".")
+    if fmt not in {"obj", "ply", "stl", "glb", "gltf", "off"}:
+        raise DdfhoError(f"cannot write a mesh as '{path.suffix or path.name}'; use .obj, .ply, .stl, .glb or .off")
+    mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces), process=False)
+    with atomic_path(path) as tmp:
+        mesh.export(tmp, file_type=fmt)
+    return path
