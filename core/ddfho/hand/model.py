@@ -40,14 +40,18 @@ def _batched(x, name: str, dim: int, like: torch.Tensor) -> torch.Tensor:
     """``x`` as a finite (b, dim) tensor on ``like``'s device; None gives zeros (1, dim)."""
     if x is None:
         return like.new_zeros(1, dim)
-    t = torch.as_tensor(x, dtype=like.dtype, device=like.device)
+    try:
+        t = torch.as_tensor(x, dtype=like.dtype, device=like.device)
+    except (TypeError, ValueError, RuntimeError) as exc:
+        raise DdfhoError(f"{name} is not an array of numbers ({exc})") from None
+    given = tuple(t.shape)
     if t.dim() == 1:
         t = t[None]
     if t.dim() != 2 or t.shape[1] != dim:
         hint = ""
         if name == "pose" and t.shape[-1] == 48:
             hint = " (a 48-D MANO pose: pass its first 3 values as global_orient and the rest as pose)"
-        raise DdfhoError(f"{name} has shape {tuple(t.shape)}, expected (B, {dim}) or ({dim},){hint}")
+        raise DdfhoError(f"{name} has shape {given}, expected (B, {dim}) or ({dim},){hint}")
     if not torch.isfinite(t).all():
         raise DdfhoError(f"{name} contains NaN or infinite values; pass finite numbers")
     return t

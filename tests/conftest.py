@@ -1,0 +1,19 @@
+"""Shared fixtures.  The open hand is built once per test session (about 3 s)."""
+
+import pytest
+import torch
+
+
+@pytest.fixture(scope="session")
+def hand64():
+    """The open hand in float64, for tight numerical comparisons."""
+    from ddfho.hand import open_hand
+
+    return open_hand(torch.float64)
+
+
+@pytest.fixture(scope="session")
+def hand32():
+    from ddfho.hand import open_hand
+
+    return open_hand(torch.float32)
