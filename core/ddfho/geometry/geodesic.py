@@ -47,6 +47,27 @@ def _tree(parents: tuple[int, ...]) -> tuple[list[int], list[list[bool]]]:
 
 
 @lru_cache(maxsize=32)
+def _path_tensors(parents: tuple[int, ...], device: torch.device, dtype: torch.dtype):
+    """(non-root ids, their parents, path indicator (J, J, J-1)) as tensors, cached per device/dtype."""
+    key = (parents, str(device), dtype)
+    hit = _PATH_CACHE.get(key)
+    if hit is None:
+        nonroot, path = _tree(parents)
+        hit = (
+            torch.as_tensor(nonroot, dtype=torch.long, device=device),
+            torch.as_tensor([parents[j] for j in nonroot], dtype=torch.long, device=device),
+            torch.as_tensor(path, dtype=dtype, device=device),
+        )
+        if len(_PATH_CACHE) > 32:
+            _PATH_CACHE.clear()
+        _PATH_CACHE[key] = hit
+    return hit
+
+
+_PATH_CACHE: dict = {}
+
+
+@lru_cache(maxsize=32)
 def _check_bones(bones: tuple[tuple[int, int], ...], parents: tuple[int, ...]) -> None:
     for a, b in bones:
         if not (0 <= a < len(parents) and 0 <= b < len(parents)) or not (parents[b] == a or parents[a] == b):
@@ -79,11 +100,8 @@ def joint_geodesic_matrix(joints: torch.Tensor, parents: Sequence[int] = EXTENDE
     """
     parents = tuple(int(p) for p in parents)
     _check_joints(joints, parents)
-    nonroot, path = _tree(parents)
-    nr = torch.as_tensor(nonroot, dtype=torch.long, device=joints.device)
-    par = torch.as_tensor([parents[j] for j in nonroot], dtype=torch.long, device=joints.device)
+    nr, par, p = _path_tensors(parents, joints.device, joints.dtype)  # p: (J, J, J-1)
     lengths = (joints[..., nr, :] - joints[..., par, :]).norm(dim=-1)  # (..., J-1)
-    p = torch.as_tensor(path, dtype=joints.dtype, device=joints.device)  # (J, J, J-1)
     return torch.einsum("...k,ijk->...ij", lengths, p)
 
 

@@ -109,7 +109,8 @@ def image_ray(
     Args:
         origins_cam: (..., 3) ray origins P, OpenCV camera frame, metres.
         dirs_cam: (..., 3) ray directions (unit, so ``length`` is in metres).
-        K: (..., 3, 3) intrinsics, broadcast against the rays' leading dims.
+        K: (..., 3, 3) intrinsics, broadcast against the rays' leading dims (for
+            rays (B, R, 3) and one K per image (B, 3, 3) pass ``K[:, None]``).
         length: float or (...) distance from P to P* along the ray.
         num_samples: number of 2-D samples K_l (paper: 8), >= 1.
         z_near: near plane in metres (> 0).
