@@ -48,8 +48,8 @@ def _assets() -> dict[str, np.ndarray]:
     try:
         with np.load(path) as data:
             return {k: data[k] for k in ("joints", "verts", "faces", "weights")}
-    except (OSError, KeyError, ValueError):
-        pass  # missing or damaged cache: rebuild
+    except Exception:  # noqa: BLE001 - a missing or damaged cache (any error) means rebuild
+        pass
     assets = _build()
     try:
         from ddfho.io_utils import atomic_path
