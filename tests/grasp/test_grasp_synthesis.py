@@ -1,0 +1,96 @@
+"""Grasps hold their objects: thumb + two fingers touching, no deep penetration,
+palm toward the object; checked against analytic signed distances."""
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from ddfho.errors import DdfhoError
+from ddfho.geometry.rotations import axis_angle_to_matrix
+from ddfho.grasp import GraspSynthesizer, ObjectSDF
+from ddfho.grasp.hand_regions import hand_regions
+
+
+def _cylinder_sdf(p, r, h):
+    dx = np.linalg.norm(p[:, :2], axis=1) - r
+    dz = np.abs(p[:, 2]) - h / 2
+    return np.minimum(np.maximum(dx, dz), 0) + np.hypot(np.maximum(dx, 0), np.maximum(dz, 0))
+
+
+def _box_sdf(p, extents):
+    q = np.abs(p) - np.asarray(extents) / 2
+    return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(1), 0)
+
+
+OBJECTS = {
+    "bottle-like cylinder": (trimesh.creation.cylinder(radius=0.033, height=0.2, sections=128), "bottle",
+                             lambda p: _cylinder_sdf(p, 0.033, 0.2)),
+    "phone-like slab": (trimesh.creation.box((0.07, 0.009, 0.145)), "cellphone",
+                        lambda p: _box_sdf(p, (0.07, 0.009, 0.145))),
+    "remote-like bar": (trimesh.creation.box((0.045, 0.025, 0.18)), "remote",
+                        lambda p: _box_sdf(p, (0.045, 0.025, 0.18))),
+}
+
+
+@pytest.fixture(scope="module")
+def synthesizer(hand32):
+    return GraspSynthesizer(hand32)
+
+
+def _posed(hand, g):
+    f = lambda x: torch.as_tensor(x, dtype=torch.float32)  # noqa: E731
+    return hand(f(g.global_orient), f(g.pose), f(g.transl)).vertices[0].numpy().astype(np.float64)
+
+
+@pytest.mark.parametrize("name", list(OBJECTS))
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_grasp_meets_contact_and_penetration_bounds(synthesizer, hand32, name, seed):
+    mesh, category, analytic = OBJECTS[name]
+    g = synthesizer.grasp(mesh, np.random.default_rng(seed), category=category)
+    assert g.success, g
+    verts = _posed(hand32, g)
+    d = analytic(verts)  # independent of the grasp code's own distance field
+    regions = hand_regions(hand32)
+    touching = [f for f, ids in regions.fingers.items() if d[ids].min() <= 0.0035]
+    assert "thumb" in touching and len(touching) >= 3
+    assert -d.min() <= 0.0035  # deepest skin point inside the object
+    # the reported figures match the independent ones (to the tessellation error)
+    assert abs(g.max_penetration_mm - max(0.0, -d.min()) * 1000) < 0.5
+    # the palm faces the object: its normal (hand -y) points toward the object's centre
+    R = axis_angle_to_matrix(torch.as_tensor(g.global_orient)).numpy()
+    palm = verts[regions.palm].mean(0)
+    assert (R @ np.array([0.0, -1.0, 0.0])) @ (mesh.bounding_box.centroid - palm) > 0
+
+
+def test_grasps_are_deterministic_and_vary_with_the_seed(synthesizer):
+    mesh = OBJECTS["bottle-like cylinder"][0]
+    a = synthesizer.grasp(mesh, np.random.default_rng(5), category="bottle")
+    b = synthesizer.grasp(mesh, np.random.default_rng(5), category="bottle")
+    c = synthesizer.grasp(mesh, np.random.default_rng(6), category="bottle")
+    np.testing.assert_array_equal(a.pose, b.pose)
+    np.testing.assert_array_equal(a.transl, b.transl)
+    assert not np.allclose(a.transl, c.transl)
+
+
+def test_object_sdf_matches_analytic_distance():
+    mesh, _, analytic = OBJECTS["remote-like bar"]
+    sdf = ObjectSDF(mesh)
+    p = np.random.default_rng(0).uniform(-0.06, 0.06, (5000, 3)) * [1, 1, 2]
+    near = np.abs(analytic(p)) < 0.01
+    np.testing.assert_allclose(sdf.exact(p)[near], analytic(p)[near], atol=2e-4)
+    grid = sdf.grid(torch.as_tensor(p, dtype=torch.float32)).numpy()
+    assert np.abs(grid - analytic(p))[near].max() < 1.5e-3
+
+
+def test_unholdable_or_broken_objects_are_reported(synthesizer):
+    open_box = trimesh.creation.box((0.05, 0.05, 0.1))
+    open_box.update_faces(np.arange(len(open_box.faces)) > 1)
+    with pytest.raises(DdfhoError, match="watertight"):
+        synthesizer.grasp(open_box, np.random.default_rng(0))
+    huge = trimesh.creation.box((0.8, 0.8, 0.8))
+    try:
+        g = synthesizer.grasp(huge, np.random.default_rng(0), max_attempts=3)
+        assert not g.success
+    except DdfhoError as exc:
+        assert "hand can hold" in str(exc)
