@@ -73,6 +73,53 @@ def _cmd_hand_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _resolution(text: str) -> tuple[int, int]:
+    try:
+        if "x" in text:
+            w, h = (int(v) for v in text.lower().split("x"))
+        else:
+            w = h = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"resolution must be N or WxH (e.g. 256 or 320x240), got {text!r}") from None
+    return w, h
+
+
+def _cmd_synth(args: argparse.Namespace) -> int:
+    if args.synth_command == "preview":
+        from ddfho.synth.preview import make_contact_sheet
+
+        path = make_contact_sheet(Path(args.dir), Path(args.output), num=args.num, columns=args.columns,
+                                  split=args.split)
+        print(f"wrote {path}")
+        return 0
+    if not args.out or args.num is None:
+        raise DdfhoError("ddfho synth needs --out DIR and --num N (or `ddfho synth preview DIR -o sheet.png`)")
+    from ddfho.synth.runner import parse_shard, run_synth
+    from ddfho.synth.settings import SynthSettings
+
+    for flag, folder in (("--objects", args.objects), ("--backgrounds", args.backgrounds)):
+        if folder and not Path(folder).is_dir():
+            raise DdfhoError(f"{flag} {folder}: no such folder")
+    width, height = args.resolution
+    categories = tuple(c.strip() for c in args.categories.split(",") if c.strip()) if args.categories else ()
+    settings = SynthSettings(
+        seed=args.seed, categories=categories,
+        objects_dir=str(Path(args.objects).resolve()) if args.objects else None,
+        backgrounds_dir=str(Path(args.backgrounds).resolve()) if args.backgrounds else None,
+        width=width, height=height, focal=args.focal, samples=args.samples,
+        grasps_per_object=args.grasps_per_object, rays=args.rays,
+        hand_model=str(Path(args.mano).resolve()) if args.mano else "open",
+    )
+    report = run_synth(Path(args.out), settings, args.num, parse_shard(args.shard), args.workers, args.device,
+                       progress=not args.quiet)
+    print(f"ddfho synth: {len(report.made)} made, {report.already_done} already done, {len(report.failed)} failed "
+          f"of {report.requested} in this shard; {report.seconds:.1f} s"
+          + (f" ({report.seconds_per_sample:.2f} s/sample)" if report.made else ""))
+    for index, error in sorted(report.failed.items())[:5]:
+        print(f"  sample {index}: {error}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from ddfho.hand.presets import PRESETS
 
@@ -94,6 +141,35 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--mano", metavar="PKL", help="use an official MANO_RIGHT.pkl instead of the open hand")
     export.add_argument("-o", "--output", required=True, help="output mesh file")
     export.set_defaults(func=_cmd_hand_export)
+
+    synth = sub.add_parser("synth", help="render a synthetic ObMan-like dataset with Blender (resumable)",
+                           description="Render samples 0..N-1 into --out; rerun the same command to resume. "
+                                       "`ddfho synth preview DIR -o sheet.png` draws a contact sheet.")
+    synth.add_argument("--out", metavar="DIR", help="dataset folder (created; resumed if it exists)")
+    synth.add_argument("--num", type=int, help="number of samples in the dataset")
+    synth.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
+    synth.add_argument("--shard", metavar="I/N", help="render only samples k with k %% N == I")
+    synth.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
+    synth.add_argument("--categories", metavar="LIST", help="comma-separated object categories (default all 8)")
+    synth.add_argument("--objects", metavar="DIR", help="folder of user meshes (obj/ply/stl/glb) to use instead")
+    synth.add_argument("--backgrounds", metavar="DIR", help="folder of background images (default procedural)")
+    synth.add_argument("--resolution", type=_resolution, default=(256, 256), metavar="N|WxH",
+                       help="image size (default 256)")
+    synth.add_argument("--focal", type=float, default=480.0, help="focal length in pixels (default 480, as ObMan)")
+    synth.add_argument("--samples", type=int, default=16, help="Cycles samples per pixel (default 16)")
+    synth.add_argument("--grasps-per-object", type=int, default=2, help="samples sharing one object (default 2)")
+    synth.add_argument("--rays", type=int, default=48000, help="ground-truth rays per sample (default 48000)")
+    synth.add_argument("--mano", metavar="PKL", help="render an official MANO_RIGHT.pkl hand instead of the open hand")
+    synth.add_argument("--device", default="auto", choices=("auto", "cpu", "gpu"), help="Cycles device")
+    synth.add_argument("--quiet", action="store_true", help="no progress bar")
+    synth_sub = synth.add_subparsers(dest="synth_command", metavar="ACTION")
+    preview = synth_sub.add_parser("preview", help="contact sheet of a dataset's samples")
+    preview.add_argument("dir", metavar="DIR")
+    preview.add_argument("-o", "--output", required=True, help="output PNG")
+    preview.add_argument("--num", type=int, default=24, help="samples on the sheet (default 24)")
+    preview.add_argument("--columns", type=int, default=6)
+    preview.add_argument("--split", choices=("train", "val", "test"), help="only samples of this split")
+    synth.set_defaults(func=_cmd_synth)
     return parser
 
 

@@ -1,0 +1,2 @@
+"""On-disk datasets: ddfho's synthetic sample format (reader and atomic writer).
+Format: ``docs/dataset-format.md``."""

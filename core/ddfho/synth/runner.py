@@ -1,0 +1,171 @@
+"""Run ``ddfho synth``: shards, worker processes, progress, resume, split files.
+
+Sample k is made only from (settings, k), so any set of machines and processes can
+render disjoint shards into one folder; finished samples are skipped, failures are
+recorded in ``DIR/failures/<id>.json`` and not retried by later runs.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ddfho.data.sample_format import (finished_samples, read_json, remove_stale_temporaries, sample_name,
+                                      write_json, write_splits)
+from ddfho.errors import DdfhoError
+from ddfho.synth.settings import SynthSettings, open_dataset
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SynthReport:
+    requested: int
+    already_done: int
+    made: list[int] = field(default_factory=list)
+    failed: dict[int, str] = field(default_factory=dict)
+    seconds: float = 0.0
+
+    @property
+    def seconds_per_sample(self) -> float:
+        return self.seconds / max(1, len(self.made))
+
+
+def parse_shard(text: str | None) -> tuple[int, int]:
+    if not text:
+        return 0, 1
+    try:
+        i, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise DdfhoError(f"--shard takes i/n (e.g. 0/4), got {text!r}") from None
+    if n < 1 or not 0 <= i < n:
+        raise DdfhoError(f"--shard {text}: need 0 <= i < n")
+    return i, n
+
+
+def _failure_path(root: Path, index: int) -> Path:
+    return Path(root) / "failures" / f"{sample_name(index)}.json"
+
+
+_WORKER = None
+
+
+def _init_worker(root: str, settings: dict, device: str, threads: int) -> None:
+    global _WORKER
+    import torch
+
+    from ddfho.synth.sample import SampleMaker
+
+    torch.set_num_threads(threads)
+    s = dict(settings)
+    s["categories"] = tuple(s["categories"])
+    _WORKER = SampleMaker(Path(root), SynthSettings(**s), device=device)
+
+
+def _work(index: int) -> tuple[int, str | None]:
+    from ddfho.synth.sample import SampleFailed
+
+    try:
+        _WORKER.write(index)
+        return index, None
+    except FileExistsError:  # another shard finished it meanwhile
+        return index, None
+    except SampleFailed as exc:  # this sample only; configuration errors stop the run
+        return index, str(exc)
+
+
+def run_synth(root: Path, settings: SynthSettings, num: int, shard: tuple[int, int] = (0, 1), workers: int = 1,
+              device: str = "auto", progress: bool = True) -> SynthReport:
+    """Render samples ``0..num-1`` of this shard into ``root`` (resuming)."""
+    if num < 1:
+        raise DdfhoError("--num must be at least 1")
+    if workers < 1:
+        raise DdfhoError("--workers must be at least 1")
+    check_inputs(settings)
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    open_dataset(root, settings)
+    if shard == (0, 1):
+        remove_stale_temporaries(root)  # other shards may be writing when sharded
+    done = finished_samples(root)
+    wanted = [k for k in range(shard[0], num, shard[1])]
+    todo = [k for k in wanted if k not in done and not _failure_path(root, k).exists()]
+    report = SynthReport(requested=len(wanted), already_done=len(wanted) - len(todo))
+    start = time.perf_counter()
+    bar = None
+    if progress and todo:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), unit="sample", desc="ddfho synth", dynamic_ncols=True)
+
+    def record(index: int, error: str | None) -> None:
+        if error is None:
+            report.made.append(index)
+        else:
+            report.failed[index] = error
+            write_json(_failure_path(root, index), {"index": index, "error": error})
+            log.warning("sample %d failed: %s", index, error)
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(failed=len(report.failed))
+
+    try:
+        if workers == 1 or len(todo) <= 1:
+            import torch
+
+            _init_worker(str(root), settings.to_dict(), device, threads=torch.get_num_threads())
+            for k in todo:
+                record(*_work(k))
+        else:
+            ctx = mp.get_context("spawn")
+            threads = max(1, (mp.cpu_count() or 1) // workers)
+            with ctx.Pool(workers, initializer=_init_worker,
+                          initargs=(str(root), settings.to_dict(), device, threads)) as pool:
+                for index, error in pool.imap_unordered(_work, todo):
+                    record(index, error)
+    finally:
+        if bar is not None:
+            bar.close()
+        report.seconds = time.perf_counter() - start
+        refresh_splits(root, settings)
+    return report
+
+
+def check_inputs(settings: SynthSettings) -> None:
+    """Fail before rendering anything when an input folder is unusable."""
+    if settings.backgrounds_dir:
+        from ddfho.render.appearance import list_background_images
+
+        if not list_background_images(settings.backgrounds_dir):
+            raise DdfhoError(f"--backgrounds {settings.backgrounds_dir} holds no readable images; add .png/.jpg "
+                             "images or leave the option out for procedural backgrounds")
+    if settings.objects_dir:
+        from ddfho.shapes import scan_objects
+
+        scan_objects(settings.objects_dir)  # raises on a missing or empty folder
+
+
+def refresh_splits(root: Path, settings: SynthSettings) -> dict[str, int]:
+    """Rewrite the split files from the samples present; returns the count per split."""
+    from ddfho.synth.plan import plan_sample
+
+    n_files = None
+    if settings.objects_dir:
+        from ddfho.shapes import scan_objects
+
+        n_files = len(scan_objects(settings.objects_dir))
+    split_of = {k: plan_sample(k, settings.grasps_per_object, len(settings.categories), n_files).split
+                for k in finished_samples(root)}
+    write_splits(root, split_of)
+    counts = {s: sum(1 for v in split_of.values() if v == s) for s in ("train", "val", "test")}
+    return counts
+
+
+def dataset_summary(root: Path) -> dict:
+    """Counts of finished samples and failures (for `ddfho synth` output)."""
+    failures = list((Path(root) / "failures").glob("*.json"))
+    return {"samples": len(finished_samples(root)), "failures": len(failures),
+            "settings": read_json(Path(root) / "dataset.json").get("settings")}
