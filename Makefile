@@ -33,6 +33,9 @@ test-all:
 
 bench:
 	$(PY) bench/hand_fk.py
+	$(PY) bench/ray_gt.py
+	$(PY) bench/render.py --n 4
+	$(PY) bench/synth.py --num 8
 
 clean:
 	rm -rf $(VENV) build dist core/*.egg-info .pytest_cache

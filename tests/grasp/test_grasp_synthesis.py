@@ -94,3 +94,15 @@ def test_unholdable_or_broken_objects_are_reported(synthesizer):
         assert not g.success
     except DdfhoError as exc:
         assert "hand can hold" in str(exc)
+
+
+@pytest.mark.parametrize("category", ["bottle", "bowl", "camera", "can", "cellphone", "jar", "knife", "remote"])
+def test_grasps_of_procedural_objects_meet_the_bounds(synthesizer, category):
+    from ddfho.shapes import generate
+
+    obj = generate(category, 11)
+    g = synthesizer.grasp(obj.to_trimesh(), np.random.default_rng(0), category=category)
+    assert g.success, (category, g.fingers_in_contact, g.max_penetration_mm)
+    assert "thumb" in g.fingers_in_contact and len(g.fingers_in_contact) >= 3
+    assert all(g.contact_mm[f] <= 3.0 for f in g.fingers_in_contact)
+    assert g.max_penetration_mm <= 3.0

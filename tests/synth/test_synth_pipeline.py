@@ -172,3 +172,29 @@ def test_preview_contact_sheet(tiny_dataset, tmp_path):
     assert main(["synth", "preview", str(root), "-o", str(out), "--columns", "2"]) == 0
     img = Image.open(out)
     assert img.size[0] == 2 * 192 and img.size[1] >= 2 * 192
+
+
+def test_worker_processes_make_the_same_samples(tiny_dataset, tmp_path, fast_settings):
+    src, _ = tiny_dataset
+    root = tmp_path / "workers"
+    report = run_synth(root, fast_settings(seed=7), num=2, workers=2, progress=False)
+    assert sorted(report.made) == [0, 1]
+    for i in range(2):
+        a, b = read_sample(src, i), read_sample(root, i)
+        np.testing.assert_array_equal(a.rays["dist"], b.rays["dist"])
+        assert a.meta["hand"] == b.meta["hand"]
+
+
+def test_broken_user_meshes_are_skipped_with_a_reason(tmp_path, fast_settings):
+    objects = tmp_path / "objects" / "can"
+    objects.mkdir(parents=True)
+    trimesh.creation.cylinder(radius=0.033, height=0.12, sections=48).export(objects / "good.obj")
+    (objects / "broken.obj").write_text("v 0 0 nonsense\nf 1 2 3\n")
+    report = run_synth(tmp_path / "ds", fast_settings(objects_dir=str(tmp_path / "objects"), grasps_per_object=1),
+                       num=2, progress=False)
+    made = [read_sample(tmp_path / "ds", i, images=False, rays=False).meta["object"]["instance_id"]
+            for i in report.made]
+    assert made == ["can-good"]
+    (failed, reason), = report.failed.items()
+    assert "broken" in reason
+    assert json.loads((tmp_path / "ds" / "failures" / f"{failed:07d}.json").read_text())["error"] == reason

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
+import re
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,8 +55,14 @@ def _failure_path(root: Path, index: int) -> Path:
 _WORKER = None
 
 
+_BLENDER_SCRIPT_PATH = re.compile(r"[\\/]bpy[\\/]\d+\.\d+[\\/]scripts")
+
+
 def _init_worker(root: str, settings: dict, device: str, threads: int) -> None:
     global _WORKER
+    # A parent that has imported bpy passes Blender's script folders on sys.path to
+    # spawned children, where bpy/<version>/scripts/modules/bpy would shadow bpy itself.
+    sys.path[:] = [p for p in sys.path if not _BLENDER_SCRIPT_PATH.search(p)]
     import torch
 
     from ddfho.synth.sample import SampleMaker
