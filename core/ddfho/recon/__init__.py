@@ -1,0 +1,1 @@
+"""Reconstruction: from predicted DDF rays to object surfaces."""
