@@ -120,6 +120,24 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train(args: argparse.Namespace) -> int:
+    from ddfho.config import load_config
+    from ddfho.train import train
+
+    cfg = load_config(args.config)
+    if args.max_steps is not None:
+        cfg.train.max_steps = args.max_steps
+    hand = None
+    if args.mano:
+        from ddfho.hand import load_hand
+
+        hand = load_hand(args.mano)
+    result = train(cfg, Path(args.data), Path(args.out), resume=args.resume, device=args.device,
+                   progress=not args.quiet, data_kind=args.data_kind, hand=hand)
+    print(f"ddfho train: {result['steps']} steps in {result['seconds']:.1f} s; checkpoint {result['checkpoint']}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from ddfho.hand.presets import PRESETS
 
@@ -170,6 +188,18 @@ def build_parser() -> argparse.ArgumentParser:
     preview.add_argument("--columns", type=int, default=6)
     preview.add_argument("--split", choices=("train", "val", "test"), help="only samples of this split")
     synth.set_defaults(func=_cmd_synth)
+
+    tr = sub.add_parser("train", help="train DDF-HO or the SDF baseline (checkpoints, --resume, torchrun)")
+    tr.add_argument("--config", required=True, help="YAML config (configs/test.yaml, cpu.yaml, paper.yaml)")
+    tr.add_argument("--data", required=True, metavar="DIR", help="dataset folder (ddfho synth, ObMan, HO3D, MOW)")
+    tr.add_argument("--out", required=True, metavar="RUN", help="run folder: checkpoints, metrics.csv, curves.png")
+    tr.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    tr.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1 ...")
+    tr.add_argument("--data-kind", default="auto", choices=("auto", "synthetic", "obman", "ho3d", "mow"))
+    tr.add_argument("--max-steps", type=int, help="stop after this many steps (overrides the config)")
+    tr.add_argument("--mano", metavar="PKL", help="MANO_RIGHT.pkl for datasets with MANO poses")
+    tr.add_argument("--quiet", action="store_true", help="no progress bar")
+    tr.set_defaults(func=_cmd_train)
     return parser
 
 

@@ -11,6 +11,7 @@ key                    shape, dtype            meaning
 image                  (3, S, S) float32       RGB crop in [0, 1] (models normalise it)
 K                      (3, 3) float32          intrinsics of the crop (pixel-centre convention)
 norm_to_cam            (4, 4) float32          normalised frame -> camera frame (similarity)
+hand_to_norm           (4, 4) float32          hand frame (metres) -> normalised frame
 joints_n               (21, 3) float32         extended hand joints, normalised frame
 joint_frames_n         (16, 4, 4) float32      joint-to-normalised transforms (rotation, translation)
 rays_o, rays_d         (R, 3) float32          ray origins / unit directions, normalised frame
@@ -30,6 +31,7 @@ index                  () int64                sample id
 IMAGE = "image"
 K = "K"
 NORM_TO_CAM = "norm_to_cam"
+HAND_TO_NORM = "hand_to_norm"
 JOINTS_N = "joints_n"
 JOINT_FRAMES_N = "joint_frames_n"
 RAYS_O, RAYS_D, RAYS_HIT, RAYS_DIST = "rays_o", "rays_d", "rays_hit", "rays_dist"

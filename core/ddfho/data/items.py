@@ -1,0 +1,485 @@
+"""From one hand-object observation (a :class:`Record`) to the batch-contract dict.
+
+Every reader (synthetic, ObMan, HO3D, MOW) turns a sample into a :class:`Record`:
+image, intrinsics, hand side and MANO-convention pose **in the OpenCV camera frame**,
+the object mesh (its own frame) with its object->camera transform, and the category.
+:class:`ItemBuilder` makes the dict of :mod:`ddfho.data.batch` from it the same way
+for all of them:
+
+1. left hands are mirrored (image, mask, K, pose and object; ``ddfho.hand.mirror``);
+2. the hand is posed with zero global rotation/translation: hand-frame joints and
+   joint transforms, the normalised frame ``x_n = (x_h - c) / 0.2`` and
+   ``norm_to_cam = hand_to_camera @ normalised_to_hand``;
+3. the crop (``ddfho.data.crop``) around the projected hand keypoints and the object
+   (mask, else projected mesh), jittered when training, colour jitter when training;
+4. ground-truth rays: given (synthetic format) or cast on the object in the
+   normalised frame (``ddfho.ddf.generate_ground_truth``) and cached on disk; mirrored
+   pairs for objects with a reflective symmetry;
+5. optional SDF points (near-surface and uniform in the unit ball), cached on disk.
+"""
+
+from __future__ import annotations
+
+import logging
+import zlib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+import trimesh
+
+from ddfho.data import batch as B
+from ddfho.data.crop import crop_image, crop_intrinsics, mask_box, points_box, square_box, to_crop_pixels, union_box
+from ddfho.data.transforms import color_jitter
+from ddfho.errors import DdfhoError
+from ddfho.io_utils import atomic_path
+
+log = logging.getLogger(__name__)
+
+#: Layouts :func:`ddfho.data.factory.build_dataset` understands (docs/datasets.md).
+SUPPORTED_LAYOUTS = (
+    "synthetic (ddfho synth: dataset.json, splits/, samples/, objects/)",
+    "obman ({train,val,test}/{rgb,segm,meta})",
+    "ho3d (HO3D_v2: {train,evaluation}/<seq>/{rgb,meta}, train.txt, evaluation.txt)",
+    "mow (images/, models/, poses.json)",
+)
+LAYOUTS_HELP = "supported layouts: " + "; ".join(SUPPORTED_LAYOUTS) + " (see docs/datasets.md)"
+
+_M = np.diag([-1.0, 1.0, 1.0, 1.0])  # x-reflection (left hands), 4x4
+CACHE_VERSION = 1
+
+
+@dataclass
+class Record:
+    """One observation, camera frame = OpenCV, metres.
+
+    image (H, W, 3) uint8; K (3, 3); side "right"/"left"; global_orient (3), pose (45),
+    transl (3) and betas (S or None): MANO-convention pose in the camera frame;
+    mesh: the object mesh in its own frame (a trimesh or a zero-argument loader);
+    object_to_camera (4, 4): object frame -> camera (rigid or a similarity);
+    category: index into ``ddfho.shapes.CATEGORIES`` (-1 unknown); object_mask (H, W)
+    bool or None; rays: ground-truth rays in the normalised frame in the synthetic
+    format's ``rays.npz`` keys, or None (then cast and cached); cache_dir/cache_key:
+    where derived files (rays, SDF points) of this sample are cached (None: never).
+    """
+
+    index: int
+    image: np.ndarray
+    K: np.ndarray
+    side: str
+    global_orient: np.ndarray
+    pose: np.ndarray
+    transl: np.ndarray
+    mesh: trimesh.Trimesh | Callable[[], trimesh.Trimesh]
+    object_to_camera: np.ndarray
+    betas: np.ndarray | None = None
+    category: int = -1
+    object_mask: np.ndarray | None = None
+    rays: dict | None = None
+    cache_dir: Path | None = None
+    cache_key: str | None = None
+    info: dict = field(default_factory=dict)
+
+    def load_mesh(self) -> trimesh.Trimesh:
+        m = self.mesh() if callable(self.mesh) else self.mesh
+        return m
+
+
+def mirror_record(rec: Record) -> Record:
+    """The right-hand mirror image of a left-hand record (docs/conventions.md, Left hands)."""
+    from ddfho.hand.mirror import left_to_right_pose, mirror_faces, mirror_image, mirror_intrinsics
+
+    W = rec.image.shape[1]
+    go, pose, transl = left_to_right_pose(np.asarray(rec.global_orient, dtype=np.float64),
+                                          np.asarray(rec.pose, dtype=np.float64),
+                                          np.asarray(rec.transl, dtype=np.float64))
+    mesh = rec.mesh
+
+    def mirrored_mesh():
+        m = mesh() if callable(mesh) else mesh
+        return trimesh.Trimesh(m.vertices * np.array([-1.0, 1.0, 1.0]), mirror_faces(np.asarray(m.faces)),
+                               process=False)
+
+    mask = None if rec.object_mask is None else mirror_image(rec.object_mask)
+    return replace(rec, image=mirror_image(rec.image), K=mirror_intrinsics(rec.K, W), side="right",
+                   global_orient=go, pose=pose, transl=transl, mesh=mirrored_mesh,
+                   object_to_camera=_M @ np.asarray(rec.object_to_camera, dtype=np.float64) @ _M,
+                   object_mask=mask, info={**rec.info, "mirrored": True})
+
+
+def similarity_inverse(T: np.ndarray) -> np.ndarray:
+    return np.linalg.inv(np.asarray(T, dtype=np.float64))
+
+
+def _seed_of(key: str) -> int:
+    return zlib.crc32(key.encode())
+
+
+def _subset(n_have: int, n_want: int, rng: np.random.Generator | None) -> np.ndarray:
+    """Indices: random without replacement (rng given; with replacement only when too few),
+    else the first ``n_want`` (the stored rays are shuffled, so a prefix is a fair sample)."""
+    if n_have == 0:
+        raise DdfhoError("a sample has no ground-truth rays; re-create it")
+    if rng is not None:
+        return rng.choice(n_have, size=n_want, replace=n_have < n_want)
+    return np.arange(n_want) % n_have
+
+
+def _load_cache(path: Path, check: dict) -> dict | None:
+    if path is None or not path.is_file():
+        return None
+    try:
+        with np.load(path) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError):
+        return None
+    for k, v in check.items():
+        if k not in data or data[k].shape != np.shape(v) or not np.allclose(data[k], v, atol=1e-6):
+            return None
+    return data
+
+
+def _save_cache(path: Path | None, data: dict) -> None:
+    if path is None:
+        return
+    try:
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **data)
+    except OSError as exc:  # read-only dataset folder: work without the cache
+        log.warning("cannot write cache file %s (%s); recomputing it every time", path, exc)
+
+
+class ItemBuilder:
+    """Makes batch-contract dicts from :class:`Record` objects.
+
+    Args:
+        cfg: :class:`ddfho.config.Config` (data: image_size, crop_scale, crop_jitter,
+            color_jitter, rays_per_object, sym_pairs_per_object; model.sdf_points_per_object).
+        hand: a :class:`ddfho.hand.HandModel` (default: the open hand).
+        sdf: also produce ``points``/``sdf`` (SDF baseline).
+        gt_rays: rays cast and cached per sample when a reader has none (default 48000).
+        gt_pairs: mirrored pairs cached per symmetric object (default 4096).
+        sdf_pool: SDF points cached per sample (default 2 x sdf_points_per_object).
+    """
+
+    def __init__(self, cfg, hand=None, sdf: bool = False, gt_rays: int = 48000, gt_pairs: int = 4096,
+                 sdf_pool: int | None = None):
+        self.cfg = cfg
+        self._hand = hand
+        self.sdf = bool(sdf)
+        self.gt_rays = int(gt_rays)
+        self.gt_pairs = int(gt_pairs)
+        P = int(cfg.model.sdf_points_per_object)
+        self.sdf_pool = int(sdf_pool) if sdf_pool is not None else 2 * P
+
+    @property
+    def hand(self):
+        if self._hand is None:
+            self._hand = default_hand()
+        return self._hand
+
+    # ------------------------------------------------------------------ hand
+    def hand_frames(self, rec: Record) -> dict:
+        """Hand-frame joints, joint transforms, hand->camera and hand->normalised (float64 numpy)."""
+        from ddfho.ddf.frames import hand_to_normalised_matrix
+        from ddfho.geometry.frames import hand_to_world
+
+        hand = self.hand
+        dt = hand.v_template.dtype
+        betas = None
+        if rec.betas is not None and hand.num_betas:
+            betas = torch.as_tensor(np.asarray(rec.betas, dtype=np.float64)[: hand.num_betas], dtype=dt)[None]
+        with torch.no_grad():
+            out = hand(global_orient=None, pose=torch.as_tensor(np.asarray(rec.pose, dtype=np.float64), dtype=dt),
+                       transl=None, betas=betas, vertices=False)
+            j0 = hand.rest_joints(betas)[0, 0].double()
+            h2c = hand_to_world(torch.as_tensor(np.asarray(rec.global_orient, dtype=np.float64)),
+                                torch.as_tensor(np.asarray(rec.transl, dtype=np.float64)), j0).numpy()
+        ext = out.extended_joints[0].double().numpy()
+        T = out.transforms[0].double().numpy()
+        h2n = hand_to_normalised_matrix(ext[1])
+        return {"joints_h": ext, "transforms_h": T, "hand_to_camera": h2c, "hand_to_normalised": h2n}
+
+    # ------------------------------------------------------------------ rays / sdf
+    def _object_normalised(self, rec: Record, obj_to_n: np.ndarray) -> trimesh.Trimesh:
+        m = rec.load_mesh()
+        v = np.asarray(m.vertices, dtype=np.float64) @ obj_to_n[:3, :3].T + obj_to_n[:3, 3]
+        f = np.asarray(m.faces)
+        if np.linalg.det(obj_to_n[:3, :3]) < 0:
+            f = f[:, [0, 2, 1]]
+        return trimesh.Trimesh(v, f, process=False)
+
+    def _cache_path(self, rec: Record, kind: str) -> Path | None:
+        if rec.cache_dir is None or rec.cache_key is None:
+            return None
+        return Path(rec.cache_dir) / kind / f"{rec.cache_key}.npz"
+
+    def gt_rays_for(self, rec: Record, obj_to_n: np.ndarray) -> dict:
+        """Ground-truth rays (synthetic ``rays.npz`` keys): given, cached, or cast now."""
+        if rec.rays is not None:
+            return rec.rays
+        from ddfho.ddf import RayCaster, generate_ground_truth, mirrored_pairs
+        from ddfho.shapes import find_symmetry
+
+        path = self._cache_path(rec, "rays")
+        check = {"version": np.array(CACHE_VERSION), "object_to_normalised": obj_to_n,
+                 "n": np.array(self.gt_rays)}
+        data = _load_cache(path, check)
+        if data is not None:
+            return data
+        mesh_n = self._object_normalised(rec, obj_to_n)
+        rng = np.random.default_rng([_seed_of(rec.cache_key or str(rec.index)), 1])
+        caster = RayCaster(mesh_n)
+        rs = generate_ground_truth(mesh_n, rng, n=self.gt_rays, caster=caster)
+        data = {**check, "origins": rs.origins, "dirs": rs.dirs, "kind": rs.kind, "hit": rs.hit, "dist": rs.dist}
+        sym = find_symmetry(mesh_n.vertices, mesh_n.faces, rng=0)
+        if sym.symmetric and self.gt_pairs > 0:
+            n_pairs = self.gt_pairs
+            for _ in range(4):
+                try:
+                    b1, b2 = mirrored_pairs(rs, (sym.normal, sym.offset), rng, n_pairs, caster)
+                except DdfhoError:
+                    n_pairs //= 2
+                    continue
+                for tag, b in (("a", b1), ("b", b2)):
+                    data.update({f"sym_{tag}_origins": b.origins, f"sym_{tag}_dirs": b.dirs,
+                                 f"sym_{tag}_hit": b.hit, f"sym_{tag}_dist": b.dist})
+                break
+        _save_cache(path, data)
+        return data
+
+    def sdf_points_for(self, rec: Record, obj_to_n: np.ndarray) -> dict:
+        """SDF query points (pool, 3) and GT (pool,) in the normalised frame, cached."""
+        from ddfho.ddf.sampling import surface_points, uniform_ball
+        from ddfho.geometry.frames import NORMALISED_SCALE
+        from ddfho.grasp.sdf import ObjectSDF
+
+        path = self._cache_path(rec, "sdf")
+        check = {"version": np.array(CACHE_VERSION), "object_to_normalised": obj_to_n,
+                 "n": np.array(self.sdf_pool)}
+        data = _load_cache(path, check)
+        if data is not None:
+            return data
+        mesh_n = self._object_normalised(rec, obj_to_n)
+        rng = np.random.default_rng([_seed_of(rec.cache_key or str(rec.index)), 2])
+        n = self.sdf_pool
+        n_coarse, n_fine = int(0.4 * n), int(0.4 * n)
+        n_uni = n - n_coarse - n_fine
+        surf, _ = surface_points(mesh_n, rng, n_coarse + n_fine)
+        s = NORMALISED_SCALE
+        sigma = np.concatenate([np.full(n_coarse, 0.01 / s), np.full(n_fine, 0.002 / s)])[:, None]
+        pts = np.concatenate([surf + rng.standard_normal(surf.shape) * sigma, uniform_ball(rng, n_uni, 1.0)])
+        pts = pts[rng.permutation(len(pts))]
+        mesh_m = trimesh.Trimesh(mesh_n.vertices * s, mesh_n.faces, process=False)  # metres (shifted frame)
+        field_ = ObjectSDF(mesh_m, max_cells=4, surface_samples=60000, seed=0)
+        sdf = field_.exact(pts * s, truncate=10.0) / s
+        data = {**check, "points": pts.astype(np.float32), "sdf": sdf.astype(np.float32)}
+        _save_cache(path, data)
+        return data
+
+    # ------------------------------------------------------------------ the item
+    def build(self, rec: Record, rng: np.random.Generator | None, train: bool, extras: bool = False):
+        """The batch-contract dict (and, with ``extras``, a dict of by-products for checks)."""
+        from ddfho.geometry.camera import project
+        from ddfho.shapes import CATEGORIES  # noqa: F401  (category indices come from the readers)
+
+        cfg = self.cfg.data
+        if rec.side not in ("right", "left"):
+            raise DdfhoError(f"sample {rec.index}: hand side {rec.side!r} is neither 'right' nor 'left'")
+        if rec.side == "left":
+            rec = mirror_record(rec)
+        fr = self.hand_frames(rec)
+        h2c, h2n = fr["hand_to_camera"], fr["hand_to_normalised"]
+        n2h = similarity_inverse(h2n)
+        n2c = h2c @ n2h
+        o2c = np.asarray(rec.object_to_camera, dtype=np.float64)
+        obj_to_n = h2n @ similarity_inverse(h2c) @ o2c
+
+        joints_n = fr["joints_h"] @ h2n[:3, :3].T + h2n[:3, 3]
+        frames_n = fr["transforms_h"].copy()
+        frames_n[:, :3, 3] = fr["transforms_h"][:, :3, 3] @ h2n[:3, :3].T + h2n[:3, 3]
+
+        # ---- crop
+        K = np.asarray(rec.K, dtype=np.float64)
+        joints_c = fr["joints_h"] @ h2c[:3, :3].T + h2c[:3, 3]
+        kp2 = project(torch.from_numpy(joints_c), torch.from_numpy(K)).numpy()
+        kp2 = kp2[joints_c[:, 2] > 1e-6]
+        obj_box = mask_box(rec.object_mask) if rec.object_mask is not None else None
+        mesh = None
+        if obj_box is None:
+            mesh = rec.load_mesh()
+            vc = np.asarray(mesh.vertices, dtype=np.float64) @ o2c[:3, :3].T + o2c[:3, 3]
+            vc = vc[vc[:, 2] > 1e-6]
+            if len(vc):
+                obj_box = points_box(project(torch.from_numpy(vc), torch.from_numpy(K)).numpy())
+        H, W = rec.image.shape[:2]
+        box = union_box(points_box(kp2), obj_box)
+        box = (max(box[0], -0.5), max(box[1], -0.5), min(box[2], W - 0.5), min(box[3], H - 0.5)) \
+            if box[2] > -0.5 and box[3] > -0.5 and box[0] < W - 0.5 and box[1] < H - 0.5 else box
+        S = int(cfg.image_size)
+        crop = square_box(box, cfg.crop_scale, cfg.crop_jitter if train else 0.0, rng)
+        Kc = crop_intrinsics(K, crop, S)
+        image = crop_image(rec.image, crop, S) / 255.0
+        if train and cfg.color_jitter > 0:
+            image = color_jitter(image, cfg.color_jitter, rng)
+
+        # ---- rays
+        rays = self.gt_rays_for(rec, obj_to_n)
+        R = int(cfg.rays_per_object)
+        idx = _subset(len(rays["origins"]), R, rng if train else None)
+        M = int(cfg.sym_pairs_per_object)
+        f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
+        item = {
+            B.IMAGE: image.float().contiguous(),
+            B.K: f32(Kc),
+            B.NORM_TO_CAM: f32(n2c),
+            B.HAND_TO_NORM: f32(h2n),
+            B.JOINTS_N: f32(joints_n),
+            B.JOINT_FRAMES_N: f32(frames_n),
+            B.RAYS_O: f32(rays["origins"][idx]),
+            B.RAYS_D: f32(rays["dirs"][idx]),
+            B.RAYS_HIT: f32(rays["hit"][idx]),
+            B.RAYS_DIST: f32(np.where(rays["hit"][idx], rays["dist"][idx], 0.0)),
+        }
+        if "sym_a_origins" in rays and len(rays["sym_a_origins"]) and M > 0:
+            j = _subset(len(rays["sym_a_origins"]), M, rng if train else None)
+            item.update({
+                B.SYM_A_O: f32(rays["sym_a_origins"][j]), B.SYM_A_D: f32(rays["sym_a_dirs"][j]),
+                B.SYM_B_O: f32(rays["sym_b_origins"][j]), B.SYM_B_D: f32(rays["sym_b_dirs"][j]),
+                B.SYM_HIT: f32(rays["sym_a_hit"][j]), B.SYM_MASK: torch.ones(M),
+            })
+        else:  # no pairs: placeholders with unit directions, masked out
+            z = torch.zeros(M, 3)
+            d = z.clone()
+            d[:, 2] = 1.0
+            item.update({B.SYM_A_O: z, B.SYM_A_D: d, B.SYM_B_O: z.clone(), B.SYM_B_D: d.clone(),
+                         B.SYM_HIT: torch.zeros(M), B.SYM_MASK: torch.zeros(M)})
+        if self.sdf:
+            sd = self.sdf_points_for(rec, obj_to_n)
+            P = int(self.cfg.model.sdf_points_per_object)
+            k = _subset(len(sd["points"]), P, rng if train else None)
+            item[B.POINTS] = f32(sd["points"][k])
+            item[B.SDF] = f32(sd["sdf"][k])
+        item[B.CATEGORY] = torch.tensor(int(rec.category), dtype=torch.int64)
+        item[B.INDEX] = torch.tensor(int(rec.index), dtype=torch.int64)
+        if not extras:
+            return item
+        ex = {"box": crop, "object_to_normalised": obj_to_n, "object_to_camera": o2c,
+              "hand_to_camera": h2c, "hand_to_normalised": h2n, "record": rec,
+              "keypoints_2d_crop": to_crop_pixels(project(torch.from_numpy(joints_c),
+                                                          torch.from_numpy(K)).numpy(), crop, S)}
+        if rec.object_mask is not None:
+            ex["mask"] = crop_image(rec.object_mask.astype(np.float32), crop, S, mode="nearest")[0] > 0.5
+        return item, ex
+
+
+_DEFAULT_HAND = None
+
+
+def default_hand():
+    """The open hand (float32), built once per process."""
+    global _DEFAULT_HAND
+    if _DEFAULT_HAND is None:
+        from ddfho.hand import open_hand
+
+        _DEFAULT_HAND = open_hand()
+    return _DEFAULT_HAND
+
+
+class HandObjectDataset(torch.utils.data.Dataset):
+    """Base class: subclasses implement ``__len__`` and ``record(i) -> Record``.
+
+    Items are deterministic functions of (seed, epoch, i) in training mode (call
+    :meth:`set_epoch` every epoch for fresh draws) and of i alone otherwise, whatever
+    the number of DataLoader workers.
+    """
+
+    def __init__(self, cfg, train: bool, hand=None, seed: int = 0, sdf: bool = False, pose_noise: float = 0.0,
+                 **builder_kwargs):
+        self.cfg = cfg
+        self.train = bool(train)
+        self.seed = int(seed)
+        self.epoch = 0
+        self.pose_noise = float(pose_noise)
+        self.builder = ItemBuilder(cfg, hand=hand, sdf=sdf, **builder_kwargs)
+
+    @property
+    def hand(self):
+        return self.builder.hand
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def record(self, i: int) -> Record:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _rng(self, i: int) -> np.random.Generator | None:
+        if not self.train:
+            return None
+        return np.random.default_rng([self.seed, self.epoch, int(i)])
+
+    def observed_record(self, i: int) -> Record:
+        """The record as the model sees it: with ``pose_noise`` (radians, Gaussian on the
+        global rotation and the 45-D articulation, fixed per sample) added, as for the
+        paper's noisy-pose evaluation."""
+        rec = self.record(i)
+        if self.pose_noise > 0:
+            rng = np.random.default_rng([self.seed, int(i), 7])
+            rec = replace(rec, global_orient=np.asarray(rec.global_orient) + rng.normal(0, self.pose_noise, 3),
+                          pose=np.asarray(rec.pose) + rng.normal(0, self.pose_noise, 45))
+        return rec
+
+    def __getitem__(self, i: int) -> dict:
+        if not -len(self) <= i < len(self):
+            raise IndexError(i)
+        i = i % len(self)
+        return self.builder.build(self.observed_record(i), self._rng(i), self.train)
+
+    def get(self, i: int, extras: bool = True):
+        """Like ``dataset[i]`` but also returns by-products (crop box, cropped mask, frames)."""
+        i = i % len(self)
+        return self.builder.build(self.observed_record(i), self._rng(i), self.train, extras=extras)
+
+    def ground_truth(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The true object surface of sample ``i`` in the true hand frame (metres).
+
+        Returns:
+            vertices (V, 3), faces (F, 3), and the camera -> true hand frame 4x4
+            (apply it to predictions in the camera frame).  Left hands: as mirrored.
+        """
+        rec = self.record(i)
+        if rec.side == "left":
+            rec = mirror_record(rec)
+        h2c = self.builder.hand_frames(rec)["hand_to_camera"]
+        c2h = similarity_inverse(h2c)
+        mesh = rec.load_mesh()
+        o2h = c2h @ np.asarray(rec.object_to_camera, dtype=np.float64)
+        v = np.asarray(mesh.vertices, dtype=np.float64) @ o2h[:3, :3].T + o2h[:3, 3]
+        return v, np.asarray(mesh.faces), c2h
+
+    def category_name(self, i: int) -> str:
+        from ddfho.shapes import CATEGORIES
+
+        c = int(self.record(i).category)
+        return CATEGORIES[c] if 0 <= c < len(CATEGORIES) else "unknown"
+
+
+def collate(items: list[dict]) -> dict:
+    """Stack items into a batch (leading dim B); all items must share keys and shapes."""
+    if not items:
+        raise DdfhoError("cannot collate an empty list of items")
+    keys = set(items[0])
+    for it in items[1:]:
+        if set(it) != keys:
+            raise DdfhoError(f"items have different keys ({sorted(keys ^ set(it))}); "
+                             "build all datasets of a batch with the same sdf setting")
+    out = {}
+    for k in items[0]:
+        shapes = {tuple(it[k].shape) for it in items}
+        if len(shapes) > 1:
+            raise DdfhoError(f"items disagree on the shape of '{k}' ({sorted(shapes)}); use one config for all datasets")
+        out[k] = torch.stack([it[k] for it in items])
+    return out

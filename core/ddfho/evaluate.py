@@ -1,0 +1,89 @@
+"""Evaluation: ``ddfho evaluate --checkpoint CK --data DIR --split test``.
+
+For every sample: reconstruct from the model's inputs only (:mod:`ddfho.recon`),
+then compare with the ground-truth object surface in the **hand frame, metres, no
+alignment** (IHOI convention, ``docs/metrics.md``): Chamfer distance (reported x1e4)
+and F-score at 5 and 10 mm, both on the DDF point cloud itself ("points") and on
+points sampled on the extracted mesh ("mesh").  Writes ``report.json``,
+``report.md`` and ``report.png`` (per-category bars) and a per-sample CSV.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ddfho.errors import DdfhoError
+from ddfho.io_utils import atomic_path
+
+N_SURFACE = 12000
+
+
+def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, split: str = "test",
+             pose_noise: float = 0.0, limit: int | None = None, quality: str = "normal", device: str = "cpu",
+             progress: bool = True, data_kind: str = "auto", hand=None, seed: int = 0) -> dict:
+    from ddfho.checkpoint import load_model
+    from ddfho.data.factory import build_dataset
+    from ddfho.metrics import evaluate_points, sample_surface
+    from ddfho.recon.reconstruct import Reconstructor
+    from ddfho.reports import summarise, write_report
+
+    model, cfg = load_model(checkpoint, map_location=device)
+    dataset = build_dataset(data_dir, split, cfg, train=False, kind=data_kind, hand=hand, pose_noise=pose_noise,
+                            seed=seed)
+    n = len(dataset) if limit is None else min(limit, len(dataset))
+    if n == 0:
+        raise DdfhoError(f"{data_dir} has no '{split}' samples to evaluate")
+    recon = Reconstructor(model, cfg, quality=quality, device=device)
+    rows = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, unit="sample", desc=f"evaluate {split}", dynamic_ncols=True)
+    for i in range(n):
+        start = time.perf_counter()
+        item = dataset.get(i, extras=False)
+        gt_v, gt_f, cam_to_hand = dataset.ground_truth(i)
+        gt = sample_surface(gt_v, gt_f, n=N_SURFACE, seed=i)
+        row = {"index": int(item["index"]), "category": dataset.category_name(i)}
+        try:
+            r = recon(item)
+            # through the camera frame into the true hand frame (equal to r.*_hand without pose noise)
+            pts = r.points_camera @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
+            mesh_v = r.vertices_camera @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
+            if len(pts) > N_SURFACE:
+                pts = pts[np.random.default_rng(i).choice(len(pts), N_SURFACE, replace=False)]
+            on_points = evaluate_points(pts, gt)
+            on_mesh = evaluate_points(sample_surface(mesh_v, r.faces, n=N_SURFACE, seed=i), gt)
+        except DdfhoError:  # no object found: scores of an empty prediction
+            on_points = on_mesh = evaluate_points(np.zeros((0, 3)), gt)
+        row.update({f"points_{k}": v for k, v in on_points.items()})
+        row.update({f"mesh_{k}": v for k, v in on_mesh.items()})
+        row["seconds"] = time.perf_counter() - start
+        rows.append(row)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / "samples.csv") as tmp, open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    name = "DDF-HO" if cfg.model.kind == "ddf" else "SDF baseline"
+    results = {}
+    paths = {}
+    for source in ("mesh", "points"):
+        per = [{"category": r["category"], **{k[len(source) + 1:]: v for k, v in r.items() if k.startswith(source + "_")}}
+               for r in rows]
+        results[source] = summarise(per)
+    title = f"{name} on {Path(data_dir).name}/{split}" + (f", pose noise {pose_noise}" if pose_noise else "")
+    paths = write_report(out, results["mesh"], title=title, name=name,
+                         methods={f"{name} (DDF points)": results["points"]} if cfg.model.kind == "ddf" else None)
+    return {"summary": results, "paths": {k: str(v) for k, v in paths.items()}, "samples": n}

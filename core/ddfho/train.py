@@ -1,0 +1,341 @@
+"""Training: ``ddfho train --config C --data DIR --out RUN [--resume]``.
+
+* One :class:`~ddfho.config.Config` per run, stored in ``RUN/config.yaml`` and in
+  every checkpoint.
+* Checkpoints ``RUN/checkpoints/last.pt`` (every ``checkpoint_every`` steps and at
+  the end) and ``best.pt`` (lowest validation loss), written atomically.
+* ``--resume`` continues exactly: the data order and augmentations are a function of
+  (seed, epoch, sample), so the resumed run sees the same batches as an
+  uninterrupted one; model, optimiser, scaler and RNG states come from the checkpoint.
+* ``RUN/metrics.csv`` (one row per logged step) and ``RUN/curves.png``.
+* Multi-process with ``torchrun`` (DDP; gloo on CPU, nccl on GPU); mixed precision
+  on GPU when ``train.amp``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Sampler
+
+from ddfho.checkpoint import config_of, load_weights, read_checkpoint, save_checkpoint, set_rng_state
+from ddfho.config import Config
+from ddfho.errors import DdfhoError
+from ddfho.io_utils import atomic_path
+
+CSV_FIELDS = ("step", "epoch", "split", "loss", "loss_vis", "loss_dist", "loss_sym", "vis_acc", "dist_l1_m",
+              "lr", "seconds")
+
+
+# ----------------------------------------------------------------------------- data order
+class EpochSampler(Sampler):
+    """A permutation of the dataset fixed by (seed, epoch), this rank's share of it,
+    from position ``start`` on (the datasets' augmentations are functions of
+    (seed, epoch, sample) via ``set_epoch``)."""
+
+    def __init__(self, n: int, seed: int, epoch: int, rank: int = 0, world: int = 1, start: int = 0):
+        self.n, self.seed, self.epoch, self.rank, self.world, self.start = n, seed, epoch, rank, world, start
+
+    def _order(self) -> list[int]:
+        perm = np.random.default_rng([self.seed, self.epoch]).permutation(self.n)
+        per_rank = math.ceil(self.n / self.world)
+        perm = np.resize(perm, per_rank * self.world)  # pad by wrapping so every rank has as many
+        return perm[self.rank::self.world].tolist()
+
+    def __iter__(self):
+        yield from (int(i) for i in self._order()[self.start:])
+
+    def __len__(self) -> int:
+        return max(0, math.ceil(self.n / self.world) - self.start)
+
+
+# ----------------------------------------------------------------------------- helpers
+@dataclass
+class DistInfo:
+    rank: int = 0
+    world: int = 1
+    local_rank: int = 0
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def _setup_distributed(device: torch.device) -> DistInfo:
+    if "WORLD_SIZE" not in os.environ or int(os.environ["WORLD_SIZE"]) == 1:
+        return DistInfo()
+    import torch.distributed as dist
+
+    backend = "nccl" if device.type == "cuda" else "gloo"
+    if not dist.is_initialized():
+        dist.init_process_group(backend=backend)
+    return DistInfo(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", 0)))
+
+
+def pick_device(name: str = "auto") -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise DdfhoError(f"device {name} asked for but no CUDA GPU is available; use --device cpu")
+    return torch.device(name)
+
+
+def to_device(batch: dict, device: torch.device) -> dict:
+    return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+
+
+def compute_loss(model, batch: dict, cfg: Config):
+    """Forward + loss for either model kind; returns (total, parts dict of floats)."""
+    from ddfho.data import batch as keys
+    from ddfho.model.losses import ddf_loss, sdf_loss
+
+    if cfg.model.kind == "sdf":
+        pred = model(batch)
+        total, parts = sdf_loss(pred, batch)
+        return total, parts
+    use_sym = cfg.loss.symmetry and cfg.loss.lambda_sym > 0 and keys.SYM_A_O in batch
+    if not use_sym:
+        pred = model(batch)
+        return ddf_loss(pred, batch, cfg.loss)
+    r, m = batch[keys.RAYS_O].shape[1], batch[keys.SYM_A_O].shape[1]
+    o = torch.cat([batch[keys.RAYS_O], batch[keys.SYM_A_O], batch[keys.SYM_B_O]], 1)
+    d = torch.cat([batch[keys.RAYS_D], batch[keys.SYM_A_D], batch[keys.SYM_B_D]], 1)
+    out = model(batch, rays_o=o, rays_d=d)
+    pred = {k: v[:, :r] for k, v in out.items()}
+    sym = {"a": {k: v[:, r:r + m] for k, v in out.items()}, "b": {k: v[:, r + m:] for k, v in out.items()}}
+    return ddf_loss(pred, batch, cfg.loss, sym_pred=sym)
+
+
+def _float(x) -> float:
+    return float(x.detach()) if isinstance(x, torch.Tensor) else float(x)
+
+
+# ----------------------------------------------------------------------------- the run
+class Trainer:
+    def __init__(self, cfg: Config, data_dir: str | Path, out_dir: str | Path, *, resume: bool = False,
+                 device: str = "auto", progress: bool = True, data_kind: str = "auto", hand=None):
+        self.cfg = cfg
+        self.out = Path(out_dir)
+        self.device = pick_device(device)
+        self.dist = _setup_distributed(self.device)
+        if self.device.type == "cuda":
+            self.device = torch.device("cuda", self.dist.local_rank)
+            torch.cuda.set_device(self.device)
+        self.progress = progress and self.dist.main
+        self.ckpt_dir = self.out / "checkpoints"
+        last = self.ckpt_dir / "last.pt"
+        self.resume_data = None
+        if resume:
+            self.resume_data = read_checkpoint(last)
+            stored = config_of(self.resume_data, last)
+            if stored.to_dict() != cfg.to_dict():
+                raise DdfhoError(f"{last} was trained with another config; resume with the same --config "
+                                 f"(saved in {self.out / 'config.yaml'})")
+        elif last.exists():
+            raise DdfhoError(f"{self.out} already holds a run; pass --resume to continue it or choose another --out")
+
+        from ddfho.data.factory import build_dataset
+        from ddfho.model.factory import build_model
+
+        torch.manual_seed(cfg.train.seed)
+        np.random.seed(cfg.train.seed % 2**32)
+        sdf = cfg.model.kind == "sdf"
+        self.train_set = build_dataset(data_dir, "train", cfg, train=True, kind=data_kind, hand=hand,
+                                       seed=cfg.train.seed, sdf=sdf)
+        if len(self.train_set) == 0:
+            raise DdfhoError(f"{data_dir} has no training samples")
+        self.val_set = None
+        if cfg.train.val_samples:
+            try:
+                self.val_set = build_dataset(data_dir, "val", cfg, train=False, kind=data_kind, hand=hand, sdf=sdf)
+            except DdfhoError:
+                self.val_set = None
+            if self.val_set is not None and len(self.val_set) == 0:
+                self.val_set = None
+        self.model = build_model(cfg).to(self.device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
+        self.amp = cfg.train.amp and self.device.type == "cuda"
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp)
+        self.step, self.epoch = 0, 0
+        self.best = math.inf
+        if self.resume_data is not None:
+            load_weights(self.model, self.resume_data, last)
+            self.optimizer.load_state_dict(self.resume_data["optimizer"])
+            if "scaler" in self.resume_data:
+                self.scaler.load_state_dict(self.resume_data["scaler"])
+            self.step, self.epoch = self.resume_data["step"], self.resume_data["epoch"]
+            self.best = self.resume_data["extra"].get("best", math.inf)
+            set_rng_state(self.resume_data["rng"])
+        if self.dist.world > 1:
+            from torch.nn.parallel import DistributedDataParallel
+
+            self.model = DistributedDataParallel(
+                self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
+        per_rank = math.ceil(len(self.train_set) / self.dist.world)
+        self.steps_per_epoch = math.ceil(per_rank / cfg.train.batch_size)
+        total = cfg.train.epochs * self.steps_per_epoch
+        self.total_steps = min(total, cfg.train.max_steps) if cfg.train.max_steps else total
+
+    # ------------------------------------------------------------------ logging
+    def _csv_rows_until(self, step: int) -> None:
+        """On resume, drop rows logged after the checkpoint (they will be redone)."""
+        path = self.out / "metrics.csv"
+        if not path.exists():
+            return
+        with open(path, newline="") as fh:
+            rows = [r for r in csv.DictReader(fh) if int(r["step"]) <= step]
+        with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, CSV_FIELDS)
+            w.writeheader()
+            w.writerows(rows)
+
+    def _log(self, row: dict) -> None:
+        if not self.dist.main:
+            return
+        path = self.out / "metrics.csv"
+        new = not path.exists()
+        with open(path, "a", newline="") as fh:
+            w = csv.DictWriter(fh, CSV_FIELDS, extrasaction="ignore")
+            if new:
+                w.writeheader()
+            w.writerow({k: row.get(k, "") for k in CSV_FIELDS})
+
+    def _save(self, name: str) -> None:
+        if self.dist.main:
+            save_checkpoint(self.ckpt_dir / name, model=self.model, cfg=self.cfg, step=self.step, epoch=self.epoch,
+                            optimizer=self.optimizer, scaler=self.scaler if self.amp else None,
+                            extra={"best": self.best})
+
+    # ------------------------------------------------------------------ loops
+    def _loader(self, dataset, sampler) -> DataLoader:
+        from ddfho.data.factory import collate
+
+        return DataLoader(dataset, batch_size=self.cfg.train.batch_size,
+                          sampler=sampler, num_workers=self.cfg.train.num_workers, collate_fn=collate,
+                          persistent_workers=False, pin_memory=self.device.type == "cuda")
+
+    @torch.no_grad()
+    def validate(self) -> dict | None:
+        if self.val_set is None:
+            return None
+        from ddfho.data import batch as keys
+
+        self.model.eval()
+        n = min(len(self.val_set), self.cfg.train.val_samples)
+        sampler = list(range(n))
+        sums: dict[str, float] = {}
+        count = 0
+        for batch in self._loader(self.val_set, sampler):
+            batch = to_device(batch, self.device)
+            with torch.autocast(self.device.type, enabled=self.amp):
+                loss, parts = compute_loss(self.model, batch, self.cfg)
+            b = batch[keys.IMAGE].shape[0]
+            for k, v in {"loss": _float(loss), **parts}.items():
+                sums[k] = sums.get(k, 0.0) + _float(v) * b
+            count += b
+        self.model.train()
+        return {k: v / count for k, v in sums.items()}
+
+    def run(self) -> dict:
+        cfg = self.cfg
+        if self.dist.main:
+            self.ckpt_dir.mkdir(parents=True, exist_ok=True)
+            import yaml
+
+            with atomic_path(self.out / "config.yaml") as tmp:
+                tmp.write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+            if self.resume_data is not None:
+                self._csv_rows_until(self.step)
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=self.total_steps, initial=self.step, unit="step", desc=f"train {cfg.name}",
+                       dynamic_ncols=True)
+        self.model.train()
+        start = time.perf_counter()
+        while self.step < self.total_steps:
+            start_in_epoch = (self.step - self.epoch * self.steps_per_epoch) * cfg.train.batch_size
+            sampler = EpochSampler(len(self.train_set), cfg.train.seed, self.epoch, self.dist.rank, self.dist.world,
+                                   start=start_in_epoch)
+            self.train_set.set_epoch(self.epoch)
+            for batch in self._loader(self.train_set, sampler):
+                batch = to_device(batch, self.device)
+                with torch.autocast(self.device.type, enabled=self.amp):
+                    loss, parts = compute_loss(self.model, batch, cfg)
+                self.optimizer.zero_grad(set_to_none=True)
+                self.scaler.scale(loss).backward()
+                if cfg.train.grad_clip:
+                    self.scaler.unscale_(self.optimizer)
+                    torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.train.grad_clip)
+                self.scaler.step(self.optimizer)
+                self.scaler.update()
+                self.step += 1
+                if not torch.isfinite(loss):
+                    raise DdfhoError(f"the loss became {float(loss)} at step {self.step}; lower train.lr or check "
+                                     "the data (the last checkpoint is kept)")
+                self._log({"step": self.step, "epoch": self.epoch, "split": "train", "loss": _float(loss),
+                           **{k: _float(v) for k, v in parts.items()},
+                           "lr": self.optimizer.param_groups[0]["lr"], "seconds": time.perf_counter() - start})
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(loss=f"{_float(loss):.4f}")
+                if self.step % cfg.train.validate_every == 0 or self.step == self.total_steps:
+                    val = self.validate()
+                    if val is not None:
+                        self._log({"step": self.step, "epoch": self.epoch, "split": "val", **val,
+                                   "seconds": time.perf_counter() - start})
+                        if val["loss"] < self.best:
+                            self.best = val["loss"]
+                            self._save("best.pt")
+                if self.step % cfg.train.checkpoint_every == 0:
+                    self._save("last.pt")
+                if self.step >= self.total_steps:
+                    break
+            if self.step >= (self.epoch + 1) * self.steps_per_epoch:
+                self.epoch += 1
+        self._save("last.pt")
+        if bar is not None:
+            bar.close()
+        if self.dist.main:
+            plot_curves(self.out / "metrics.csv", self.out / "curves.png")
+        return {"steps": self.step, "epochs": self.epoch, "best_val_loss": self.best,
+                "seconds": time.perf_counter() - start, "checkpoint": str(self.ckpt_dir / "last.pt")}
+
+
+def plot_curves(csv_path: Path, png_path: Path) -> None:
+    """Training and validation loss against step, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not Path(csv_path).exists():
+        return
+    with open(csv_path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
+    for split, style in (("train", "-"), ("val", "o-")):
+        pts = [(int(r["step"]), float(r["loss"])) for r in rows if r["split"] == split and r["loss"]]
+        if pts:
+            ax.plot(*zip(*pts), style, label=split, markersize=3)
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_path(png_path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+
+
+def train(cfg: Config, data_dir, out_dir, **kwargs) -> dict:
+    return Trainer(cfg, data_dir, out_dir, **kwargs).run()
