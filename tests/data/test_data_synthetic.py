@@ -19,6 +19,7 @@ pytestmark = pytest.mark.bpy
 S, R, M, P = 64, 1000, 64, 512
 CONTRACT = {
     B.IMAGE: ((3, S, S), torch.float32), B.K: ((3, 3), torch.float32), B.NORM_TO_CAM: ((4, 4), torch.float32),
+    B.HAND_TO_NORM: ((4, 4), torch.float32),
     B.JOINTS_N: ((21, 3), torch.float32), B.JOINT_FRAMES_N: ((16, 4, 4), torch.float32),
     B.RAYS_O: ((R, 3), torch.float32), B.RAYS_D: ((R, 3), torch.float32), B.RAYS_HIT: ((R,), torch.float32),
     B.RAYS_DIST: ((R,), torch.float32), B.SYM_A_O: ((M, 3), torch.float32), B.SYM_A_D: ((M, 3), torch.float32),
