@@ -49,7 +49,7 @@ class LossConfig:
 @dataclass
 class DataConfig:
     image_size: int = 224  # square crop fed to the encoder
-    crop_scale: float = 1.6  # crop side = scale x the larger side of the hand+object box
+    crop_scale: float = 2.0  # crop side = scale x the larger side of the hand's box (the object is not used)
     crop_jitter: float = 0.1  # random shift/scale of the crop (fraction of its side), training only
     color_jitter: float = 0.2  # brightness/contrast/saturation jitter, training only
     rays_per_object: int = 20000  # rays drawn per sample and step

@@ -31,7 +31,7 @@ import torch
 import trimesh
 
 from ddfho.data import batch as B
-from ddfho.data.crop import crop_image, crop_intrinsics, mask_box, points_box, square_box, to_crop_pixels, union_box
+from ddfho.data.crop import crop_image, crop_intrinsics, points_box, square_box, to_crop_pixels
 from ddfho.data.transforms import color_jitter
 from ddfho.errors import DdfhoError
 from ddfho.io_utils import atomic_path
@@ -281,10 +281,13 @@ class ItemBuilder:
         return data
 
     # ------------------------------------------------------------------ the item
-    def build(self, rec: Record, rng: np.random.Generator | None, train: bool, extras: bool = False):
-        """The batch-contract dict (and, with ``extras``, a dict of by-products for checks)."""
+    def inputs(self, rec: Record, rng: np.random.Generator | None = None, train: bool = False) -> tuple[dict, dict]:
+        """The model inputs of a record (no ground truth) and by-products.
+
+        The crop depends on the hand only (its projected joints), never on the object,
+        so training, evaluation and reconstruction of a user's photo crop alike.
+        """
         from ddfho.geometry.camera import project
-        from ddfho.shapes import CATEGORIES  # noqa: F401  (category indices come from the readers)
 
         cfg = self.cfg.data
         if rec.side not in ("right", "left"):
@@ -293,44 +296,22 @@ class ItemBuilder:
             rec = mirror_record(rec)
         fr = self.hand_frames(rec)
         h2c, h2n = fr["hand_to_camera"], fr["hand_to_normalised"]
-        n2h = similarity_inverse(h2n)
-        n2c = h2c @ n2h
-        o2c = np.asarray(rec.object_to_camera, dtype=np.float64)
-        obj_to_n = h2n @ similarity_inverse(h2c) @ o2c
-
+        n2c = h2c @ similarity_inverse(h2n)
         joints_n = fr["joints_h"] @ h2n[:3, :3].T + h2n[:3, 3]
         frames_n = fr["transforms_h"].copy()
         frames_n[:, :3, 3] = fr["transforms_h"][:, :3, 3] @ h2n[:3, :3].T + h2n[:3, 3]
-
-        # ---- crop
         K = np.asarray(rec.K, dtype=np.float64)
         joints_c = fr["joints_h"] @ h2c[:3, :3].T + h2c[:3, 3]
+        if np.any(joints_c[:, 2] <= 1e-6):
+            raise DdfhoError(f"sample {rec.index}: part of the hand is behind the camera; check the hand pose and "
+                             "the camera (OpenCV frame, z forward)")
         kp2 = project(torch.from_numpy(joints_c), torch.from_numpy(K)).numpy()
-        kp2 = kp2[joints_c[:, 2] > 1e-6]
-        obj_box = mask_box(rec.object_mask) if rec.object_mask is not None else None
-        mesh = None
-        if obj_box is None:
-            mesh = rec.load_mesh()
-            vc = np.asarray(mesh.vertices, dtype=np.float64) @ o2c[:3, :3].T + o2c[:3, 3]
-            vc = vc[vc[:, 2] > 1e-6]
-            if len(vc):
-                obj_box = points_box(project(torch.from_numpy(vc), torch.from_numpy(K)).numpy())
-        H, W = rec.image.shape[:2]
-        box = union_box(points_box(kp2), obj_box)
-        box = (max(box[0], -0.5), max(box[1], -0.5), min(box[2], W - 0.5), min(box[3], H - 0.5)) \
-            if box[2] > -0.5 and box[3] > -0.5 and box[0] < W - 0.5 and box[1] < H - 0.5 else box
         S = int(cfg.image_size)
-        crop = square_box(box, cfg.crop_scale, cfg.crop_jitter if train else 0.0, rng)
+        crop = square_box(points_box(kp2), cfg.crop_scale, cfg.crop_jitter if train else 0.0, rng)
         Kc = crop_intrinsics(K, crop, S)
         image = crop_image(rec.image, crop, S) / 255.0
         if train and cfg.color_jitter > 0:
             image = color_jitter(image, cfg.color_jitter, rng)
-
-        # ---- rays
-        rays = self.gt_rays_for(rec, obj_to_n)
-        R = int(cfg.rays_per_object)
-        idx = _subset(len(rays["origins"]), R, rng if train else None)
-        M = int(cfg.sym_pairs_per_object)
         f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
         item = {
             B.IMAGE: image.float().contiguous(),
@@ -339,6 +320,31 @@ class ItemBuilder:
             B.HAND_TO_NORM: f32(h2n),
             B.JOINTS_N: f32(joints_n),
             B.JOINT_FRAMES_N: f32(frames_n),
+            B.CATEGORY: torch.tensor(int(rec.category), dtype=torch.int64),
+            B.INDEX: torch.tensor(int(rec.index), dtype=torch.int64),
+        }
+        ex = {"box": crop, "hand_to_camera": h2c, "hand_to_normalised": h2n, "record": rec,
+              "keypoints_2d_crop": to_crop_pixels(kp2, crop, S)}
+        return item, ex
+
+    def build(self, rec: Record, rng: np.random.Generator | None, train: bool, extras: bool = False):
+        """The batch-contract dict (and, with ``extras``, a dict of by-products for checks)."""
+        cfg = self.cfg.data
+        inputs, ex = self.inputs(rec, rng, train)
+        rec = ex["record"]  # mirrored for left hands
+        h2c, h2n = ex["hand_to_camera"], ex["hand_to_normalised"]
+        o2c = np.asarray(rec.object_to_camera, dtype=np.float64)
+        obj_to_n = h2n @ similarity_inverse(h2c) @ o2c
+        f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
+        crop, S = ex["box"], int(cfg.image_size)
+
+        # ---- rays
+        rays = self.gt_rays_for(rec, obj_to_n)
+        R = int(cfg.rays_per_object)
+        idx = _subset(len(rays["origins"]), R, rng if train else None)
+        M = int(cfg.sym_pairs_per_object)
+        item = {
+            **inputs,
             B.RAYS_O: f32(rays["origins"][idx]),
             B.RAYS_D: f32(rays["dirs"][idx]),
             B.RAYS_HIT: f32(rays["hit"][idx]),
@@ -363,14 +369,9 @@ class ItemBuilder:
             k = _subset(len(sd["points"]), P, rng if train else None)
             item[B.POINTS] = f32(sd["points"][k])
             item[B.SDF] = f32(sd["sdf"][k])
-        item[B.CATEGORY] = torch.tensor(int(rec.category), dtype=torch.int64)
-        item[B.INDEX] = torch.tensor(int(rec.index), dtype=torch.int64)
         if not extras:
             return item
-        ex = {"box": crop, "object_to_normalised": obj_to_n, "object_to_camera": o2c,
-              "hand_to_camera": h2c, "hand_to_normalised": h2n, "record": rec,
-              "keypoints_2d_crop": to_crop_pixels(project(torch.from_numpy(joints_c),
-                                                          torch.from_numpy(K)).numpy(), crop, S)}
+        ex.update({"object_to_normalised": obj_to_n, "object_to_camera": o2c})
         if rec.object_mask is not None:
             ex["mask"] = crop_image(rec.object_mask.astype(np.float32), crop, S, mode="nearest")[0] > 0.5
         return item, ex
