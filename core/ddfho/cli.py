@@ -138,6 +138,37 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from ddfho.evaluate import evaluate
+
+    hand = None
+    if args.mano:
+        from ddfho.hand import load_hand
+
+        hand = load_hand(args.mano)
+    out = Path(args.out) if args.out else Path(args.checkpoint).resolve().parent.parent / f"eval-{args.split}" \
+        f"{'-noise' + str(args.pose_noise) if args.pose_noise else ''}"
+    result = evaluate(args.checkpoint, args.data, out, split=args.split, pose_noise=args.pose_noise, limit=args.limit,
+                      quality=args.quality, device=args.device, progress=not args.quiet, data_kind=args.data_kind,
+                      hand=hand)
+    o = result["summary"]["mesh"]["overall"]
+    print(f"ddfho evaluate: {result['samples']} samples; mesh F@5mm {o.get('f@5mm', float('nan')):.3f}, "
+          f"F@10mm {o.get('f@10mm', float('nan')):.3f}, CD x1e4 {o.get('cd_x1e4', float('nan')):.3f}; "
+          f"report {result['paths']['md']}")
+    return 0
+
+
+def _cmd_reconstruct(args: argparse.Namespace) -> int:
+    from ddfho.recon.photo import reconstruct_photo
+
+    if not args.checkpoint:
+        raise DdfhoError("pass --checkpoint CK (a model trained with `ddfho train`); no default model ships yet")
+    path = reconstruct_photo(args.image, args.hand, args.camera, args.checkpoint, args.output, frame=args.frame,
+                             quality=args.quality, device=args.device, mano=args.mano, progress=not args.quiet)
+    print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from ddfho.hand.presets import PRESETS
 
@@ -200,6 +231,34 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--mano", metavar="PKL", help="MANO_RIGHT.pkl for datasets with MANO poses")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=_cmd_train)
+
+    ev = sub.add_parser("evaluate", help="F-score and Chamfer distance of a checkpoint on a dataset split")
+    ev.add_argument("--checkpoint", required=True)
+    ev.add_argument("--data", required=True, metavar="DIR")
+    ev.add_argument("--split", default="test", choices=("train", "val", "test"))
+    ev.add_argument("--pose-noise", type=float, default=0.0, metavar="SIGMA",
+                    help="Gaussian noise (radians) added to the input hand pose")
+    ev.add_argument("--out", metavar="DIR", help="report folder (default: next to the run)")
+    ev.add_argument("--limit", type=int, help="evaluate only the first N samples")
+    ev.add_argument("--quality", default="normal", choices=("draft", "normal", "high"))
+    ev.add_argument("--device", default="cpu")
+    ev.add_argument("--data-kind", default="auto", choices=("auto", "synthetic", "obman", "ho3d", "mow"))
+    ev.add_argument("--mano", metavar="PKL")
+    ev.add_argument("--quiet", action="store_true")
+    ev.set_defaults(func=_cmd_evaluate)
+
+    rc = sub.add_parser("reconstruct", help="reconstruct the held object from an image, a hand pose and a camera")
+    rc.add_argument("--image", required=True)
+    rc.add_argument("--hand", required=True, metavar="H.json", help="hand pose (docs/conventions.md)")
+    rc.add_argument("--camera", required=True, metavar="C.json", help='{"K": 3x3} or fx, fy, cx, cy')
+    rc.add_argument("--checkpoint", metavar="CK")
+    rc.add_argument("-o", "--output", required=True, help="out.glb | .obj | .ply")
+    rc.add_argument("--frame", default="camera", choices=("camera", "hand"), help="frame of the written mesh")
+    rc.add_argument("--quality", default="normal", choices=("draft", "normal", "high"))
+    rc.add_argument("--device", default="cpu")
+    rc.add_argument("--mano", metavar="PKL")
+    rc.add_argument("--quiet", action="store_true")
+    rc.set_defaults(func=_cmd_reconstruct)
     return parser
 
 

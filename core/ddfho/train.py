@@ -92,25 +92,30 @@ def to_device(batch: dict, device: torch.device) -> dict:
 
 
 def compute_loss(model, batch: dict, cfg: Config):
-    """Forward + loss for either model kind; returns (total, parts dict of floats)."""
+    """Forward + loss for either model kind; returns (total, parts: loss terms and
+    ray metrics, as tensors or floats)."""
     from ddfho.data import batch as keys
     from ddfho.model.losses import ddf_loss, sdf_loss
 
     if cfg.model.kind == "sdf":
-        pred = model(batch)
-        total, parts = sdf_loss(pred, batch)
-        return total, parts
-    use_sym = cfg.loss.symmetry and cfg.loss.lambda_sym > 0 and keys.SYM_A_O in batch
-    if not use_sym:
-        pred = model(batch)
-        return ddf_loss(pred, batch, cfg.loss)
-    r, m = batch[keys.RAYS_O].shape[1], batch[keys.SYM_A_O].shape[1]
-    o = torch.cat([batch[keys.RAYS_O], batch[keys.SYM_A_O], batch[keys.SYM_B_O]], 1)
-    d = torch.cat([batch[keys.RAYS_D], batch[keys.SYM_A_D], batch[keys.SYM_B_D]], 1)
-    out = model(batch, rays_o=o, rays_d=d)
-    pred = {k: v[:, :r] for k, v in out.items()}
-    sym = {"a": {k: v[:, r:r + m] for k, v in out.items()}, "b": {k: v[:, r + m:] for k, v in out.items()}}
-    return ddf_loss(pred, batch, cfg.loss, sym_pred=sym)
+        total, parts = sdf_loss(model(batch), batch)
+        return total, {f"loss_{k}": v for k, v in parts.items() if k != "total"}
+    if cfg.loss.symmetry:
+        # one forward (through DDP's wrapper) for the batch rays and both mirrored sets
+        r, m = batch[keys.RAYS_O].shape[1], batch[keys.SYM_A_O].shape[1]
+        o = torch.cat([batch[keys.RAYS_O], batch[keys.SYM_A_O], batch[keys.SYM_B_O]], 1)
+        d = torch.cat([batch[keys.RAYS_D], batch[keys.SYM_A_D], batch[keys.SYM_B_D]], 1)
+        out = model(batch, rays_o=o, rays_d=d)
+        pred = {k: v[:, :r] for k, v in out.items()}
+        sym = {"dist_a": out["dist"][:, r:r + m], "dist_b": out["dist"][:, r + m:]}
+    else:
+        pred, sym = model(batch), None
+    total, parts = ddf_loss(pred, batch, cfg.loss, sym_pred=sym)
+    with torch.no_grad():
+        hit = batch[keys.RAYS_HIT] > 0.5
+        acc = ((pred["vis_logit"] > 0) == hit).float().mean()
+        l1 = ((pred["dist"] - batch[keys.RAYS_DIST]).abs() * hit).sum() / hit.sum().clamp_min(1) * 0.2
+    return total, {**{f"loss_{k}": v for k, v in parts.items() if k != "total"}, "vis_acc": acc, "dist_l1_m": l1}
 
 
 def _float(x) -> float:
