@@ -220,7 +220,7 @@ class Trainer:
 
     # ------------------------------------------------------------------ loops
     def _loader(self, dataset, sampler) -> DataLoader:
-        from ddfho.data.factory import collate
+        from ddfho.data.items import collate
 
         return DataLoader(dataset, batch_size=self.cfg.train.batch_size,
                           sampler=sampler, num_workers=self.cfg.train.num_workers, collate_fn=collate,

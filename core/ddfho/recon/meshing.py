@@ -64,6 +64,19 @@ class SurfaceMesh(NamedTuple):
     normals: np.ndarray
 
 
+def remove_outliers(points: np.ndarray, radius: float, min_neighbours: int = 8) -> np.ndarray:
+    """Drop isolated points: keep those with at least ``min_neighbours`` others within
+    ``radius`` (same units as the points).  Stray hits of rays that should have missed
+    are isolated; the object's surface is dense."""
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) == 0:
+        return points
+    counts = cKDTree(points).query_ball_point(points, radius, return_length=True)
+    return points[counts > min_neighbours]
+
+
 def points_from_ddf(origins, dirs, vis_prob, dist, threshold: float = 0.5):
     """Surface points ``P + D * theta`` of the rays whose visibility exceeds ``threshold``.
 

@@ -58,11 +58,14 @@ class Reconstructor:
         cfg: its config.
         quality: "draft", "normal" or "high" (see :data:`QUALITY`).
         chunk: rays (or points) per forward pass.
-        threshold: visibility probability above which a ray's hit is kept.
+        threshold: visibility probability above which a ray's hit is kept (0.8: a
+            surer hit than 0.5 keeps fewer stray points; see docs/metrics.md).
+        outlier_radius, min_neighbours: hits with fewer neighbours within the radius
+            (normalised units) are dropped before meshing.
     """
 
-    def __init__(self, model, cfg, quality: str = "normal", chunk: int = 32768, threshold: float = 0.5,
-                 device: str | torch.device = "cpu"):
+    def __init__(self, model, cfg, quality: str = "normal", chunk: int = 32768, threshold: float = 0.8,
+                 device: str | torch.device = "cpu", outlier_radius: float = 0.05, min_neighbours: int = 8):
         if quality not in QUALITY:
             raise DdfhoError(f"unknown quality '{quality}'; choose one of {', '.join(QUALITY)}")
         self.model = model.eval().to(device)
@@ -71,6 +74,8 @@ class Reconstructor:
         self.views, self.grid, self.resolution = QUALITY[quality]
         self.chunk = chunk
         self.threshold = threshold
+        self.outlier_radius = outlier_radius  # normalised units (0.05 = 1 cm)
+        self.min_neighbours = min_neighbours
 
     @torch.no_grad()
     def surface_points_n(self, item: dict, progress=None) -> np.ndarray:
@@ -95,7 +100,9 @@ class Reconstructor:
             found.append(pts.cpu().numpy())
             if progress is not None:
                 progress(min(n, start + self.chunk) / n)
-        return np.concatenate(found).astype(np.float64)
+        from ddfho.recon.meshing import remove_outliers
+
+        return remove_outliers(np.concatenate(found), self.outlier_radius, self.min_neighbours)
 
     def _sdf_points(self, batch, pyramid, progress) -> np.ndarray:
         from skimage.measure import marching_cubes
