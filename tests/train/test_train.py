@@ -1,0 +1,139 @@
+"""Training runs, checkpoints and resumes exactly; bad checkpoints give clear errors;
+the trained model reconstructs and evaluates end to end."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ddfho.checkpoint import load_model, read_checkpoint, save_checkpoint
+from ddfho.cli import main
+from ddfho.config import Config
+from ddfho.errors import DdfhoError
+from ddfho.train import train
+
+pytestmark = pytest.mark.bpy  # the fixture renders with Blender
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _weights(path):
+    return read_checkpoint(path)["model"]
+
+
+def test_resume_equals_an_uninterrupted_run(train_data, test_cfg, tmp_path):
+    full = train(test_cfg, train_data, tmp_path / "full", progress=False)
+    assert full["steps"] == 4
+    half_cfg = Config.from_dict(test_cfg.to_dict())
+    half_cfg.train.max_steps = 2
+    train(half_cfg, train_data, tmp_path / "split", progress=False)
+    # continuing needs the same config; only max_steps differs here, so resume with the full config's copy
+    (tmp_path / "split" / "checkpoints" / "last.pt").rename(tmp_path / "split" / "checkpoints" / "half.pt")
+    data = torch.load(tmp_path / "split" / "checkpoints" / "half.pt", weights_only=True)
+    data["config"] = test_cfg.to_dict()
+    torch.save(data, tmp_path / "split" / "checkpoints" / "last.pt")
+    resumed = train(test_cfg, train_data, tmp_path / "split", resume=True, progress=False)
+    assert resumed["steps"] == 4
+    a, b = _weights(tmp_path / "full/checkpoints/last.pt"), _weights(tmp_path / "split/checkpoints/last.pt")
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+    rows = (tmp_path / "split" / "metrics.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3", "4"]  # no duplicated steps after resume
+    assert (tmp_path / "full" / "curves.png").stat().st_size > 0
+
+
+def test_existing_run_needs_resume_and_the_same_config(train_data, test_cfg, tmp_path):
+    train(test_cfg, train_data, tmp_path / "run", progress=False)
+    with pytest.raises(DdfhoError, match="--resume"):
+        train(test_cfg, train_data, tmp_path / "run", progress=False)
+    other = Config.from_dict(test_cfg.to_dict())
+    other.train.lr = 0.5
+    with pytest.raises(DdfhoError, match="another config"):
+        train(other, train_data, tmp_path / "run", resume=True, progress=False)
+
+
+def test_bad_checkpoints_give_one_line_errors(tmp_path, test_cfg):
+    from ddfho.model.factory import build_model
+
+    with pytest.raises(DdfhoError, match="not found"):
+        load_model(tmp_path / "missing.pt")
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"\x00not a checkpoint")
+    with pytest.raises(DdfhoError, match="damaged or not a ddfho checkpoint"):
+        load_model(junk)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"state_dict": {}}, foreign)
+    with pytest.raises(DdfhoError, match="not a ddfho checkpoint"):
+        load_model(foreign)
+    mismatched = tmp_path / "mismatched.pt"
+    model = build_model(test_cfg)
+    save_checkpoint(mismatched, model=model, cfg=test_cfg, step=0, epoch=0)
+    data = torch.load(mismatched, weights_only=True)
+    data["config"]["model"]["mlp_width"] = 96  # weights no longer fit the stored config
+    torch.save(data, mismatched)
+    with pytest.raises(DdfhoError, match="does not fit"):
+        load_model(mismatched)
+
+
+def test_trained_model_reconstructs_and_evaluates(train_data, test_cfg, tmp_path, capsys):
+    train(test_cfg, train_data, tmp_path / "run", progress=False)
+    ck = tmp_path / "run" / "checkpoints" / "last.pt"
+    out = tmp_path / "eval"
+    assert main(["evaluate", "--checkpoint", str(ck), "--data", str(train_data), "--split", "train",
+                 "--quality", "draft", "--out", str(out), "--quiet"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert (out / "report.md").exists() and (out / "report.png").exists()
+    assert "f@10mm" in json.dumps(report)
+    # a user's photo: image + hand JSON + camera JSON straight from a sample's metadata
+    from ddfho.data.sample_format import read_sample
+
+    s = read_sample(train_data, 0, rays=False)
+    (tmp_path / "hand.json").write_text(json.dumps({k: s.meta["hand"][k] for k in ("global_orient", "pose", "transl")}))
+    (tmp_path / "cam.json").write_text(json.dumps({"K": s.meta["camera"]["K"], "width": 64, "height": 64}))
+    mesh_path = tmp_path / "object.ply"
+    rc = main(["reconstruct", "--image", str(train_data / "samples" / "0000000" / "rgb.png"), "--hand",
+               str(tmp_path / "hand.json"), "--camera", str(tmp_path / "cam.json"), "--checkpoint", str(ck),
+               "-o", str(mesh_path), "--quality", "draft", "--quiet"])
+    # a 4-step model may find no object: then the one-line "too few surface points" error, nothing else
+    if rc == 0:
+        import trimesh
+
+        assert trimesh.load(mesh_path).is_watertight
+    else:
+        assert rc == 2 and "too few surface points" in capsys.readouterr().err
+        assert not mesh_path.exists()
+
+
+def test_reconstruct_rejects_bad_inputs(tmp_path, capsys):
+    from PIL import Image
+
+    Image.new("RGB", (32, 32)).save(tmp_path / "img.png")
+    (tmp_path / "hand.json").write_text(json.dumps({"pose": [0] * 44}))
+    (tmp_path / "cam.json").write_text(json.dumps({"fx": 100, "fy": 100, "cx": 16, "cy": 16, "width": 64}))
+    base = ["reconstruct", "--image", str(tmp_path / "img.png"), "--checkpoint", str(tmp_path / "x.pt"), "-o",
+            str(tmp_path / "o.ply")]
+    assert main(base + ["--hand", str(tmp_path / "hand.json"), "--camera", str(tmp_path / "cam.json")]) == 2
+    assert "width of 64 px but the image has 32" in capsys.readouterr().err
+    (tmp_path / "cam.json").write_text(json.dumps({"fx": 100, "fy": 100, "cx": 16, "cy": 16}))
+    assert main(base + ["--hand", str(tmp_path / "hand.json"), "--camera", str(tmp_path / "cam.json")]) == 2
+    assert "45 numbers" in capsys.readouterr().err
+    (tmp_path / "broken.png").write_bytes(b"\x89PNG broken")
+    assert main(["reconstruct", "--image", str(tmp_path / "broken.png"), "--hand", "h", "--camera", "c",
+                 "--checkpoint", "x", "-o", "o.ply"]) == 2
+    assert "broken.png" in capsys.readouterr().err
+
+
+def test_ddp_two_gloo_processes_run_steps(train_data, tmp_path):
+    cfg_path = tmp_path / "ddp.yaml"
+    cfg_path.write_text((ROOT / "configs" / "test.yaml").read_text().replace("max_steps: 20", "max_steps: 2"))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    out = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29517",
+                          "-m", "ddfho.cli", "train", "--config", str(cfg_path), "--data", str(train_data),
+                          "--out", str(tmp_path / "ddp"), "--device", "cpu", "--quiet"],
+                         capture_output=True, text=True, timeout=300, env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert read_checkpoint(tmp_path / "ddp" / "checkpoints" / "last.pt")["step"] == 2
