@@ -6,7 +6,7 @@ PIP := $(VENV)/bin/pip
 # Shared libraries the bpy wheel loads (X11/GL stubs it links against even headless).
 BPY_DEBS := libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 libsm6 libice6 libgl1 libxext6 libegl1
 
-.PHONY: setup system-deps venv test test-all bench clean
+.PHONY: setup system-deps venv test test-slow test-all bench clean
 
 setup: system-deps venv
 
@@ -27,6 +27,9 @@ venv:
 
 test:
 	$(VENV)/bin/pytest -q
+
+test-slow:
+	$(VENV)/bin/pytest -q -m slow
 
 test-all:
 	$(VENV)/bin/pytest -q -m ''
