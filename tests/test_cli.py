@@ -51,7 +51,7 @@ def test_pose_file_and_left_hand(tmp_path):
 @pytest.mark.parametrize("content, message", [
     ("{not json", "not valid JSON"),
     (json.dumps({"global_orient": [0, 0, 0]}), "needs a 'pose' entry"),
-    (json.dumps({"pose": [0] * 44}), r"expected \(B, 45\)"),
+    (json.dumps({"pose": [0] * 44}), "'pose' has 44 values, expected 45"),
     (json.dumps({"pose": [0] * 45, "rotation": 1}), "unknown entries"),
 ])
 def test_bad_pose_files_give_one_line_and_write_nothing(tmp_path, capsys, content, message):

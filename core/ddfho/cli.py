@@ -7,29 +7,11 @@ print one line and exit with status 2 instead of a traceback.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from ddfho import __version__
 from ddfho.errors import DdfhoError
-
-
-def _read_pose_file(path: Path) -> dict:
-    if not path.is_file():
-        raise DdfhoError(f"pose file not found: {path}")
-    try:
-        data = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DdfhoError(f"pose file {path} is not valid JSON ({exc}); see docs/conventions.md for the format") from None
-    if not isinstance(data, dict) or "pose" not in data:
-        raise DdfhoError(f"pose file {path} needs a 'pose' entry (45 numbers) and optional 'global_orient', "
-                         "'transl' (3 numbers each), 'betas' and 'side' ('right' or 'left')")
-    unknown = set(data) - {"pose", "global_orient", "transl", "betas", "side"}
-    if unknown:
-        raise DdfhoError(f"pose file {path} has unknown entries {sorted(unknown)}; allowed: pose, global_orient, "
-                         "transl, betas, side")
-    return data
 
 
 def _cmd_hand_export(args: argparse.Namespace) -> int:
@@ -43,15 +25,13 @@ def _cmd_hand_export(args: argparse.Namespace) -> int:
     side = "right"
     params: dict = {}
     if args.pose_file:
-        data = _read_pose_file(Path(args.pose_file))
-        side = data.get("side", "right")
-        if side not in ("right", "left"):
-            raise DdfhoError(f"pose file side must be 'right' or 'left', got {side!r}")
-        params = {k: data[k] for k in ("global_orient", "pose", "transl", "betas") if k in data}
-        try:
-            params = {k: torch.as_tensor(np.asarray(v, dtype=np.float64)) for k, v in params.items()}
-        except (TypeError, ValueError) as exc:
-            raise DdfhoError(f"pose file {args.pose_file}: entries must be lists of numbers ({exc})") from None
+        from ddfho.hand.pose_file import read_pose_file
+
+        data = read_pose_file(args.pose_file)
+        side = data["side"]
+        params = {k: torch.as_tensor(data[k]) for k in ("global_orient", "pose", "transl")}
+        if data["betas"] is not None:
+            params["betas"] = torch.as_tensor(data["betas"])
     else:
         params["pose"] = torch.as_tensor(preset_pose(args.pose))
     if args.left:

@@ -120,7 +120,7 @@ def test_reconstruct_rejects_bad_inputs(tmp_path, capsys):
     assert "width of 64 px but the image has 32" in capsys.readouterr().err
     (tmp_path / "cam.json").write_text(json.dumps({"fx": 100, "fy": 100, "cx": 16, "cy": 16}))
     assert main(base + ["--hand", str(tmp_path / "hand.json"), "--camera", str(tmp_path / "cam.json")]) == 2
-    assert "45 numbers" in capsys.readouterr().err
+    assert "'pose' has 44 values, expected 45" in capsys.readouterr().err
     (tmp_path / "broken.png").write_bytes(b"\x89PNG broken")
     assert main(["reconstruct", "--image", str(tmp_path / "broken.png"), "--hand", "h", "--camera", "c",
                  "--checkpoint", "x", "-o", "o.ply"]) == 2

@@ -14,12 +14,13 @@ def reconstruct_photo(image, hand_json, camera_json, checkpoint, output, frame: 
     from ddfho.hand import load_hand
     from ddfho.hand.mirror import mirror_faces, mirror_points
     from ddfho.io_utils import write_mesh
-    from ddfho.recon.inputs import inference_item, read_camera, read_hand
+    from ddfho.hand.pose_file import read_pose_file
+    from ddfho.recon.inputs import inference_item, read_camera
     from ddfho.recon.reconstruct import Reconstructor
 
     img = load_rgb(image)
     K = read_camera(Path(camera_json), img.shape[1], img.shape[0])
-    pose = read_hand(Path(hand_json))
+    pose = read_pose_file(hand_json)
     model, cfg = load_model(checkpoint, map_location=device)
     hand = load_hand(mano) if mano else None
     item, ex = inference_item(img, K, pose, cfg, hand=hand)

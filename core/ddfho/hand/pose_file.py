@@ -1,0 +1,62 @@
+"""Hand pose files (JSON), as `ddfho hand export --pose-file` and `ddfho reconstruct
+--hand` read them::
+
+    {"pose": [45 numbers], "global_orient": [3], "transl": [3], "betas": [...], "side": "right" | "left"}
+
+Only ``pose`` is required; the pose is MANO's convention (zero = flat hand) in the
+OpenCV camera frame, metres and radians (docs/conventions.md).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ddfho.errors import DdfhoError
+
+_KEYS = {"pose", "global_orient", "transl", "betas", "side"}
+
+
+def read_json_object(path: str | Path, what: str) -> dict:
+    """A JSON object from ``path``, with one-line errors for missing or broken files."""
+    path = Path(path)
+    if not path.is_file():
+        raise DdfhoError(f"{what} file not found: {path}")
+    try:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DdfhoError(f"{what} file {path} is not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise DdfhoError(f"{what} file {path} must hold a JSON object")
+    return data
+
+
+def read_pose_file(path: str | Path) -> dict:
+    """``{"side", "pose" (45,), "global_orient" (3,), "transl" (3,), "betas" or None}`` as float64 arrays."""
+    data = read_json_object(path, "hand pose")
+    if "pose" not in data:
+        raise DdfhoError(f"hand pose file {path} needs a 'pose' entry (45 numbers) and optional 'global_orient', "
+                         "'transl' (3 numbers each), 'betas' and 'side' ('right' or 'left')")
+    unknown = set(data) - _KEYS
+    if unknown:
+        raise DdfhoError(f"hand pose file {path} has unknown entries {sorted(unknown)}; allowed: "
+                         f"{', '.join(sorted(_KEYS))}")
+    side = data.get("side", "right")
+    if side not in ("right", "left"):
+        raise DdfhoError(f"hand pose file {path}: side must be 'right' or 'left', got {side!r}")
+    out: dict = {"side": side, "betas": None}
+    for key, size in (("pose", 45), ("global_orient", 3), ("transl", 3)):
+        try:
+            a = np.asarray(data.get(key, [0.0] * size), dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise DdfhoError(f"hand pose file {path}: '{key}' must be a list of numbers ({exc})") from None
+        if a.shape != (size,):
+            raise DdfhoError(f"hand pose file {path}: '{key}' has {a.size} values, expected {size}")
+        out[key] = a
+    if data.get("betas") is not None:
+        out["betas"] = np.asarray(data["betas"], dtype=np.float64).reshape(-1)
+    if not all(np.isfinite(v).all() for v in out.values() if isinstance(v, np.ndarray)):
+        raise DdfhoError(f"hand pose file {path} contains NaN or infinite values")
+    return out
