@@ -221,7 +221,7 @@ class ItemBuilder:
         """Ground-truth rays (synthetic ``rays.npz`` keys): given, cached, or cast now."""
         if rec.rays is not None:
             return rec.rays
-        from ddfho.ddf import RayCaster, generate_ground_truth, mirrored_pairs
+        from ddfho.ddf.ground_truth import ground_truth_arrays
         from ddfho.shapes import find_symmetry
 
         path = self._cache_path(rec, "rays")
@@ -232,22 +232,9 @@ class ItemBuilder:
             return data
         mesh_n = self._object_normalised(rec, obj_to_n)
         rng = np.random.default_rng([_seed_of(rec.cache_key or str(rec.index)), 1])
-        caster = RayCaster(mesh_n)
-        rs = generate_ground_truth(mesh_n, rng, n=self.gt_rays, caster=caster)
-        data = {**check, "origins": rs.origins, "dirs": rs.dirs, "kind": rs.kind, "hit": rs.hit, "dist": rs.dist}
         sym = find_symmetry(mesh_n.vertices, mesh_n.faces, rng=0)
-        if sym.symmetric and self.gt_pairs > 0:
-            n_pairs = self.gt_pairs
-            for _ in range(4):
-                try:
-                    b1, b2 = mirrored_pairs(rs, (sym.normal, sym.offset), rng, n_pairs, caster)
-                except DdfhoError:
-                    n_pairs //= 2
-                    continue
-                for tag, b in (("a", b1), ("b", b2)):
-                    data.update({f"sym_{tag}_origins": b.origins, f"sym_{tag}_dirs": b.dirs,
-                                 f"sym_{tag}_hit": b.hit, f"sym_{tag}_dist": b.dist})
-                break
+        plane = (sym.normal, sym.offset) if sym.symmetric else None
+        data = {**check, **ground_truth_arrays(mesh_n, rng, self.gt_rays, plane, self.gt_pairs)}
         _save_cache(path, data)
         return data
 

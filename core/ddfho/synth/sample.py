@@ -198,7 +198,8 @@ class SampleMaker:
         """Ground-truth rays in the hand's normalised frame (the domain depends on the hand only)."""
         from scipy.spatial.transform import Rotation
 
-        from ddfho.ddf import RayCaster, generate_ground_truth, mirrored_pairs, object_to_normalised, plane_in_frame
+        from ddfho.ddf import object_to_normalised, plane_in_frame
+        from ddfho.ddf.ground_truth import ground_truth_arrays
 
         s = self.settings
         rng = sample_rng(s.seed, index, "rays")
@@ -209,23 +210,14 @@ class SampleMaker:
         verts_h = obj.vertices @ obj_to_hand[:3, :3].T + obj_to_hand[:3, 3]
         index_mcp = self.hand.j_template[1].numpy().astype(np.float64)
         mesh_n, h2n = object_to_normalised(verts_h, obj.faces, index_mcp)
-        caster = RayCaster(mesh_n)
-        gt = generate_ground_truth(mesh_n, rng, n=s.rays, caster=caster)
-        out = {"origins": gt.origins, "dirs": gt.dirs, "kind": gt.kind, "hit": gt.hit, "dist": gt.dist}
-        summary = {"count": len(gt), "hit_rate": float(gt.hit.mean()), "domain_radius": gt.domain_radius,
-                   "mirrored_pairs": 0}
-        if obj.symmetry is not None and obj.symmetry.symmetric and s.mirrored_pairs:
+        plane = None
+        if obj.symmetry is not None and obj.symmetry.symmetric:
             plane = plane_in_frame(obj.symmetry.normal, obj.symmetry.offset, h2n @ obj_to_hand)
-            try:
-                b1, b2 = mirrored_pairs(gt, plane, rng, s.mirrored_pairs, caster)
-            except DdfhoError as exc:
-                log.warning("sample %d: no mirrored rays (%s)", index, exc)
-            else:
-                for name, b in (("sym_a", b1), ("sym_b", b2)):
-                    out.update({f"{name}_origins": b.origins, f"{name}_dirs": b.dirs,
-                                f"{name}_hit": b.hit, f"{name}_dist": b.dist})
-                summary["mirrored_pairs"] = len(b1)
-                summary["symmetry_plane_normalised"] = {"normal": plane[0], "offset": plane[1]}
+        out = ground_truth_arrays(mesh_n, rng, s.rays, plane, s.mirrored_pairs)
+        summary = {"count": len(out["origins"]), "hit_rate": float(out["hit"].mean()), "domain_radius": 1.0,
+                   "mirrored_pairs": len(out.get("sym_a_origins", ()))}
+        if summary["mirrored_pairs"]:
+            summary["symmetry_plane_normalised"] = {"normal": plane[0], "offset": plane[1]}
         return out, {"object_to_hand": obj_to_hand, "hand_to_normalised": h2n, "summary": summary}
 
     def write(self, index: int) -> Path:
