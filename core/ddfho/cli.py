@@ -15,7 +15,6 @@ from ddfho.errors import DdfhoError
 
 
 def _cmd_hand_export(args: argparse.Namespace) -> int:
-    import numpy as np
     import torch
 
     from ddfho.hand import load_hand, preset_pose

@@ -78,7 +78,6 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
         w.writerows(rows)
     name = "DDF-HO" if cfg.model.kind == "ddf" else "SDF baseline"
     results = {}
-    paths = {}
     for source in ("mesh", "points"):
         per = [{"category": r["category"], **{k[len(source) + 1:]: v for k, v in r.items() if k.startswith(source + "_")}}
                for r in rows]

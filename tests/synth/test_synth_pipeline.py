@@ -198,3 +198,18 @@ def test_broken_user_meshes_are_skipped_with_a_reason(tmp_path, fast_settings):
     (failed, reason), = report.failed.items()
     assert "broken" in reason
     assert json.loads((tmp_path / "ds" / "failures" / f"{failed:07d}.json").read_text())["error"] == reason
+
+
+def test_a_sample_written_twice_keeps_the_first_and_leaves_no_temporary(tiny_dataset, tmp_path):
+    import shutil
+
+    from ddfho.data.sample_format import write_sample
+
+    root = tmp_path / "ds"
+    shutil.copytree(tiny_dataset[0], root)
+    s = read_sample(root, 0)
+    before = (root / "samples" / "0000000" / "meta.json").read_text()
+    with pytest.raises(FileExistsError):
+        write_sample(root, 0, rgb=s.rgb, segm=s.segm, depth=s.depth, meta={"other": 1}, rays=s.rays)
+    assert (root / "samples" / "0000000" / "meta.json").read_text() == before
+    assert not list((root / "samples").glob(".*"))

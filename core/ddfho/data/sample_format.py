@@ -18,6 +18,7 @@ only temporary folders, which the next run removes.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import shutil
@@ -81,7 +82,12 @@ def write_sample(root: Path, index: int, *, rgb: np.ndarray, segm: np.ndarray, d
         (tmp / "meta.json").write_text(json.dumps(meta, indent=1, sort_keys=True))
         with open(tmp / "rays.npz", "wb") as fh:
             np.savez_compressed(fh, **rays)
-        os.rename(tmp, final)  # atomic; fails if the sample already exists
+        try:
+            os.rename(tmp, final)  # atomic; fails if the sample already exists
+        except OSError as exc:
+            if exc.errno in (errno.EEXIST, errno.ENOTEMPTY):  # another process finished it first
+                raise FileExistsError(errno.EEXIST, f"sample {index} already exists", str(final)) from None
+            raise
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

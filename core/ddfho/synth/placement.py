@@ -54,7 +54,6 @@ def place_pair(object_vertices: np.ndarray, grasp_orient: np.ndarray, grasp_tran
 def visible_ratio_estimate(hand_mesh, object_mesh, K: np.ndarray, width: int, height: int, step: int = 4) -> float:
     """Share of the object's silhouette the hand leaves visible, by Embree ray casting
     on every ``step``-th pixel centre (a cheap check before rendering)."""
-    import trimesh
 
     us, vs = np.meshgrid(np.arange(0, width, step), np.arange(0, height, step))
     pix = np.stack([us.ravel(), vs.ravel(), np.ones(us.size)], 1)

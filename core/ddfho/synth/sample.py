@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 import time
 from pathlib import Path
 
@@ -18,7 +17,6 @@ from ddfho.synth.placement import place_pair, visible_ratio_estimate
 from ddfho.synth.plan import plan_sample, sample_rng
 from ddfho.synth.settings import SynthSettings
 
-log = logging.getLogger(__name__)
 
 #: Tries at a new grasp, and at a new placement per grasp, before a sample is given up.
 GRASP_TRIES = 4
