@@ -4,63 +4,66 @@ closest points and skeleton geodesics.
 Torch-first and batched (any leading dims ``...``), metres and pixels; never imports
 ``bpy`` (:mod:`ddfho.geometry.blender_camera` takes plain numbers). Conventions are
 in ``docs/conventions.md`` and in each module's docstring.
+
+Imported lazily: :mod:`~ddfho.geometry.blender_camera` is numpy-only and is used
+inside Blender, where torch is not installed.
 """
 
-from ddfho.geometry.blender_camera import (
-    blender_from_intrinsics,
-    blender_matrix_world_from_opencv,
-    blender_resolution,
-    flip_camera_axes,
-    intrinsics_from_blender,
-    opencv_from_blender_matrix_world,
-)
-from ddfho.geometry.camera import (
-    Camera,
-    backproject,
-    camera_center,
-    camera_to_world,
-    grid_to_pixel,
-    in_image,
-    intrinsics,
-    invert_transform,
-    make_transform,
-    pixel_to_grid,
-    project,
-    split_transform,
-    world_to_camera,
-)
-from ddfho.geometry.frames import (
-    CENTER_OFFSET,
-    NORMALISED_SCALE,
-    hand_to_normalised,
-    hand_to_normalised_directions,
-    hand_to_normalised_distance,
-    hand_to_world,
-    normalised_center,
-    normalised_to_hand,
-    normalised_to_hand_directions,
-    normalised_to_hand_distance,
-    transform_directions,
-    transform_points,
-    world_to_hand,
-)
-from ddfho.geometry.geodesic import (
-    bone_lengths,
-    joint_geodesic_matrix,
-    nearest_joints_geodesic,
-    point_to_joint_geodesic,
-)
-from ddfho.geometry.rays import ImageRay, clip_segment_to_front, image_ray, normalize, points_at
-from ddfho.geometry.rotations import (
-    axis_angle_to_matrix,
-    axis_angle_to_quaternion,
-    matrix_to_axis_angle,
-    matrix_to_quaternion,
-    quaternion_to_axis_angle,
-    quaternion_to_matrix,
-    skew,
-)
-from ddfho.geometry.segments import bone_endpoints, closest_bone, closest_points_ray_segment
+import importlib
+
+_LAZY = {
+    "blender_from_intrinsics": "ddfho.geometry.blender_camera",
+    "blender_matrix_world_from_opencv": "ddfho.geometry.blender_camera",
+    "blender_resolution": "ddfho.geometry.blender_camera",
+    "flip_camera_axes": "ddfho.geometry.blender_camera",
+    "intrinsics_from_blender": "ddfho.geometry.blender_camera",
+    "opencv_from_blender_matrix_world": "ddfho.geometry.blender_camera",
+    "Camera": "ddfho.geometry.camera",
+    "backproject": "ddfho.geometry.camera",
+    "camera_center": "ddfho.geometry.camera",
+    "camera_to_world": "ddfho.geometry.camera",
+    "grid_to_pixel": "ddfho.geometry.camera",
+    "in_image": "ddfho.geometry.camera",
+    "intrinsics": "ddfho.geometry.camera",
+    "invert_transform": "ddfho.geometry.camera",
+    "make_transform": "ddfho.geometry.camera",
+    "pixel_to_grid": "ddfho.geometry.camera",
+    "project": "ddfho.geometry.camera",
+    "split_transform": "ddfho.geometry.camera",
+    "world_to_camera": "ddfho.geometry.camera",
+    "CENTER_OFFSET": "ddfho.geometry.frames",
+    "NORMALISED_SCALE": "ddfho.geometry.frames",
+    "hand_to_normalised": "ddfho.geometry.frames",
+    "hand_to_normalised_directions": "ddfho.geometry.frames",
+    "hand_to_normalised_distance": "ddfho.geometry.frames",
+    "hand_to_world": "ddfho.geometry.frames",
+    "normalised_center": "ddfho.geometry.frames",
+    "normalised_to_hand": "ddfho.geometry.frames",
+    "normalised_to_hand_directions": "ddfho.geometry.frames",
+    "normalised_to_hand_distance": "ddfho.geometry.frames",
+    "transform_directions": "ddfho.geometry.frames",
+    "transform_points": "ddfho.geometry.frames",
+    "world_to_hand": "ddfho.geometry.frames",
+    "bone_lengths": "ddfho.geometry.geodesic",
+    "joint_geodesic_matrix": "ddfho.geometry.geodesic",
+    "nearest_joints_geodesic": "ddfho.geometry.geodesic",
+    "point_to_joint_geodesic": "ddfho.geometry.geodesic",
+    "ImageRay": "ddfho.geometry.rays",
+    "clip_segment_to_front": "ddfho.geometry.rays",
+    "image_ray": "ddfho.geometry.rays",
+    "normalize": "ddfho.geometry.rays",
+    "points_at": "ddfho.geometry.rays",
+    "axis_angle_to_matrix": "ddfho.geometry.rotations",
+    "axis_angle_to_quaternion": "ddfho.geometry.rotations",
+    "matrix_to_axis_angle": "ddfho.geometry.rotations",
+    "matrix_to_quaternion": "ddfho.geometry.rotations",
+    "quaternion_to_axis_angle": "ddfho.geometry.rotations",
+    "quaternion_to_matrix": "ddfho.geometry.rotations",
+    "skew": "ddfho.geometry.rotations",
+    "bone_endpoints": "ddfho.geometry.segments",
+    "closest_bone": "ddfho.geometry.segments",
+    "closest_points_ray_segment": "ddfho.geometry.segments",
+}
 
 __all__ = [
     # camera
@@ -85,3 +88,9 @@ __all__ = [
     # geodesic
     "joint_geodesic_matrix", "point_to_joint_geodesic", "nearest_joints_geodesic", "bone_lengths",
 ]
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'ddfho.geometry' has no attribute '{name}'")
