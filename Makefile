@@ -6,7 +6,7 @@ PIP := $(VENV)/bin/pip
 # Shared libraries the bpy wheel loads (X11/GL stubs it links against even headless).
 BPY_DEBS := libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 libsm6 libice6 libgl1 libxext6 libegl1
 
-.PHONY: setup system-deps venv test test-slow test-all bench clean
+.PHONY: setup system-deps venv test test-slow test-all bench extension clean
 
 setup: system-deps venv
 
@@ -39,6 +39,11 @@ bench:
 	$(PY) bench/ray_gt.py
 	$(PY) bench/render.py --n 4
 	$(PY) bench/synth.py --num 8
+
+# The Blender extension zip, dist/ddfho-<version>.zip (see .ci/build_extension.py).
+extension:
+	@[ -x $(PY) ] || { echo "make extension: $(PY) not found; run 'make setup' first"; exit 1; }
+	$(PY) .ci/build_extension.py
 
 clean:
 	rm -rf $(VENV) build dist core/*.egg-info .pytest_cache

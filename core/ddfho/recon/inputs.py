@@ -19,19 +19,26 @@ from ddfho.hand.pose_file import read_json_object
 
 def read_camera(path: Path, width: int, height: int) -> np.ndarray:
     """(3, 3) K from a camera JSON, checked against the image size."""
-    data = read_json_object(path, "camera")
+    return camera_from_dict(read_json_object(path, "camera"), width, height, f"camera file {path}")
+
+
+def camera_from_dict(data: dict, width: int, height: int, where: str = "camera") -> np.ndarray:
+    """(3, 3) K from a camera JSON object (as in a camera file), checked against the
+    image size; ``where`` names its source in the error messages."""
+    if not isinstance(data, dict):
+        raise DdfhoError(f"{where} must be a JSON object with 'K' (3x3) or fx, fy, cx, cy")
     try:
         if "K" in data:
             K = np.asarray(data["K"], dtype=np.float64)
         else:
             K = np.array([[data["fx"], 0.0, data["cx"]], [0.0, data["fy"], data["cy"]], [0.0, 0.0, 1.0]], dtype=float)
     except (KeyError, TypeError, ValueError) as exc:
-        raise DdfhoError(f"camera file {path} needs 'K' (3x3) or fx, fy, cx, cy ({exc})") from None
+        raise DdfhoError(f"{where} needs 'K' (3x3) or fx, fy, cx, cy ({exc})") from None
     if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise DdfhoError(f"camera file {path}: K must be a finite 3x3 matrix with positive focal lengths")
+        raise DdfhoError(f"{where}: K must be a finite 3x3 matrix with positive focal lengths")
     for key, size in (("width", width), ("height", height)):
         if key in data and int(data[key]) != size:
-            raise DdfhoError(f"camera file {path} is for an image {key} of {data[key]} px but the image has {size} px; "
+            raise DdfhoError(f"{where} is for an image {key} of {data[key]} px but the image has {size} px; "
                              "scale K to the image or pass the matching image")
     return K
 

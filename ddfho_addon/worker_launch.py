@@ -1,0 +1,27 @@
+"""Which interpreter runs the worker, and the one-line messages when none can."""
+
+from __future__ import annotations
+
+import os
+
+from ddfho.errors import DdfhoError
+from ddfho.worker.client import find_worker_python
+
+FIX = ("set Preferences > Add-ons > DDF-HO > Worker Python to a Python with ddfho and torch "
+       "(the .venv/bin/python that `make setup` built)")
+
+
+def resolve_python(configured: str) -> str:
+    """The configured interpreter (checked to exist) or an automatically found one.
+
+    Raises:
+        DdfhoError: when the configured file does not exist or none is found.
+    """
+    if configured:
+        if not os.path.isfile(configured):
+            raise DdfhoError(f"the worker Python {configured} does not exist; {FIX}")
+        return configured
+    found = find_worker_python()
+    if not found:
+        raise DdfhoError(f"no Python with ddfho and torch was found for the worker; {FIX}")
+    return found

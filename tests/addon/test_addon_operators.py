@@ -1,0 +1,229 @@
+"""The add-on in real Blender (bpy module): registration, the operators, a full
+reconstruction through a real worker process, cancel, and bad inputs that must leave
+the scene untouched with a clear message."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from tests.addon.addon_helpers import domain_centre_world, fixed_shape_checkpoint, snapshot, write_photo
+
+bpy = pytest.importorskip("bpy")
+pytestmark = pytest.mark.bpy
+
+ADDON = "ddfho_addon"
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    return fixed_shape_checkpoint(tmp_path_factory.mktemp("ck") / "fixed.pt")
+
+
+@pytest.fixture()
+def addon():
+    import addon_utils
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    addon_utils.enable(ADDON, default_set=True)
+    prefs = bpy.context.preferences.addons[ADDON].preferences
+    prefs.worker_python = sys.executable  # the test venv has ddfho and torch
+    yield prefs
+    addon_utils.disable(ADDON, default_set=True)
+
+
+@pytest.fixture()
+def posed_scene(addon, checkpoint, tmp_path):
+    """Photo as reference, camera matched to it, a posed hand in front of the camera."""
+    photo = write_photo(tmp_path / "mug photo.png")
+    (tmp_path / "cam.json").write_text(json.dumps({"K": [[200.0, 0, 79.5], [0, 200.0, 59.5], [0, 0, 1]]}))
+    assert bpy.ops.ddfho.set_reference(filepath=str(photo), camera_file=str(tmp_path / "cam.json")) == {"FINISHED"}
+    assert bpy.ops.ddfho.add_hand(preset="wrap", distance=0.45) == {"FINISHED"}
+    addon.checkpoint = str(checkpoint)
+    bpy.context.scene.ddfho.quality = "draft"
+    return photo
+
+
+def test_register_unregister_register():
+    import addon_utils
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    for _ in range(2):
+        addon_utils.enable(ADDON, default_set=True)
+        assert hasattr(bpy.types, "DDFHO_PT_main") and hasattr(bpy.types.Scene, "ddfho")
+        assert "reconstruct" in dir(bpy.ops.ddfho) and "add_hand" in dir(bpy.ops.ddfho)
+        addon_utils.disable(ADDON, default_set=True)
+        assert not hasattr(bpy.types, "DDFHO_PT_main") and not hasattr(bpy.types.Scene, "ddfho")
+
+
+def test_set_reference_matches_camera_to_photo(addon, tmp_path):
+    from ddfho.geometry.blender_camera import intrinsics_from_blender
+
+    photo = write_photo(tmp_path / "ref.png", 200, 150)
+    K = np.array([[310.0, 0, 97.5], [0, 310.0, 77.0], [0, 0, 1]])
+    (tmp_path / "cam.json").write_text(json.dumps({"K": K.tolist()}))
+    assert bpy.ops.ddfho.set_reference(filepath=str(photo), camera_file=str(tmp_path / "cam.json")) == {"FINISHED"}
+    scene = bpy.context.scene
+    cam = scene.camera
+    assert cam is not None and cam.data.show_background_images
+    assert cam.data.background_images[0].image.filepath == str(photo)
+    assert (scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage) == (200, 150, 100)
+    d = cam.data
+    K2 = intrinsics_from_blender(d.lens, d.sensor_width, d.sensor_height, d.sensor_fit, d.shift_x, d.shift_y, 200, 150)
+    np.testing.assert_allclose(K2, K, atol=1e-3)
+
+
+def test_add_hand_puts_a_skinned_rig_in_front_of_the_camera(addon, tmp_path):
+    from bpy_extras.object_utils import world_to_camera_view
+
+    bpy.ops.ddfho.set_reference(filepath=str(write_photo(tmp_path / "p.png")), focal_px=200.0)
+    before = set(bpy.data.objects.keys())
+    assert bpy.ops.ddfho.add_hand(preset="relaxed") == {"FINISHED"}
+    new = [bpy.data.objects[n] for n in set(bpy.data.objects.keys()) - before]
+    arm = next(o for o in new if o.type == "ARMATURE")
+    mesh = next(o for o in new if o.type == "MESH")
+    assert bpy.context.scene.ddfho.armature == arm and mesh.parent == arm
+    assert any(m.type == "ARMATURE" and m.object == arm for m in mesh.modifiers)
+    scene = bpy.context.scene
+    for bone in arm.pose.bones:
+        p = world_to_camera_view(scene, scene.camera, arm.matrix_world @ bone.head)
+        assert 0 < p.x < 1 and 0 < p.y < 1 and p.z > 0, bone.name
+
+
+def test_reconstruct_inserts_the_object_where_the_hand_is(posed_scene):
+    from bpy_extras.object_utils import world_to_camera_view
+
+    from ddfho_addon import armature, job
+
+    scene = bpy.context.scene
+    hand = armature.read_pose(scene.ddfho.armature, scene.camera)
+    before = snapshot()
+    assert bpy.ops.ddfho.reconstruct() == {"FINISHED"}
+    after = snapshot()
+    added = set(after["objects"]) - set(before["objects"])
+    assert added == {"mug photo"}  # named after the image
+    obj = bpy.data.objects["mug photo"]
+    assert [c.name for c in obj.users_collection] == [job.COLLECTION_NAME]
+    assert obj.active_material is not None and len(obj.data.polygons) > 100
+    verts = np.array([obj.matrix_world @ v.co for v in obj.data.vertices])
+    centre, radius = domain_centre_world(hand, np.array(scene.camera.matrix_world))
+    # the fixed-shape model fills (part of) the hand's domain ball: the result is there
+    assert np.linalg.norm(verts - centre, axis=1).max() < 1.05 * radius
+    assert np.linalg.norm(verts.mean(0) - centre) < 0.3 * radius
+    inside = [world_to_camera_view(scene, scene.camera, obj.matrix_world @ v.co) for v in obj.data.vertices[::50]]
+    assert all(p.z > 0 for p in inside) and np.mean([0 < p.x < 1 and 0 < p.y < 1 for p in inside]) > 0.9
+    # nothing else in the scene changed
+    for key in before:
+        if key not in ("objects", "meshes", "materials", "collections", "object_state", "collection_objects",
+                       "scene_children"):
+            assert before[key] == after[key], key
+    assert {k: v for k, v in after["object_state"].items() if k != "mug photo"} == before["object_state"]
+
+
+def test_job_starts_at_once_and_streams_progress(posed_scene):
+    """The work of the modal operator's invoke (check inputs, start the worker) returns
+    before the worker has done anything; progress events keep arriving while it runs."""
+    from ddfho_addon.job import ReconstructionJob, gather_inputs
+    from ddfho_addon.preferences import worker_settings
+
+    t0 = time.monotonic()
+    job = ReconstructionJob(gather_inputs(bpy.context), worker_settings(bpy.context))
+    job.start()
+    returned = time.monotonic()
+    try:
+        job.wait(poll_s=0.02)
+    finally:
+        job.close()
+    assert job.error is None, job.error
+    progress = [e for e in job.events if e["type"] == "progress"]
+    assert len(progress) >= 3
+    arrivals = [e["arrived"] for e in progress]
+    assert arrivals[0] > returned and arrivals == sorted(arrivals) and arrivals[-1] > arrivals[0]
+    print(f"invoke work {1000 * (returned - t0):.1f} ms; first progress after {arrivals[0] - returned:.2f} s; "
+          f"{len(progress)} progress events over {arrivals[-1] - arrivals[0]:.2f} s")
+
+
+def test_cancel_stops_the_worker_and_changes_nothing(posed_scene):
+    from ddfho_addon.job import ReconstructionJob, gather_inputs
+    from ddfho_addon.preferences import worker_settings
+
+    before = snapshot()
+    job = ReconstructionJob(gather_inputs(bpy.context), worker_settings(bpy.context))
+    job.start()
+    deadline = time.monotonic() + 60
+    while not any(e["type"] in ("progress", "started") for e in job.events) and time.monotonic() < deadline:
+        job.poll()
+        time.sleep(0.02)
+    job.cancel()
+    job.wait(poll_s=0.02)
+    job.close()
+    assert job.cancelled and job.error is None
+    assert snapshot() == before
+
+
+def _break_image(tmp_path):
+    bad = tmp_path / "broken.png"
+    bad.write_bytes(b"\x89PNG\r\n\x1a\n this is not an image")
+    bpy.context.scene.ddfho.image_path = str(bad)
+
+
+def _no_image(tmp_path):
+    bpy.context.scene.ddfho.image_path = ""
+
+
+def _missing_bone(tmp_path):
+    arm = bpy.context.scene.ddfho.armature
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    arm.data.edit_bones.remove(arm.data.edit_bones["right_ring2"])
+    bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def _no_camera(tmp_path):
+    bpy.context.scene.camera = None
+
+
+def _missing_checkpoint(tmp_path):
+    bpy.context.preferences.addons[ADDON].preferences.checkpoint = str(tmp_path / "nowhere.pt")
+
+
+def _corrupt_checkpoint(tmp_path):
+    bad = tmp_path / "corrupt.pt"
+    bad.write_bytes(os.urandom(2048))
+    bpy.context.preferences.addons[ADDON].preferences.checkpoint = str(bad)
+
+
+def _python_without_torch(tmp_path):
+    venv = tmp_path / "bare"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    bpy.context.preferences.addons[ADDON].preferences.worker_python = str(venv / "bin" / "python")
+
+
+BAD_INPUTS = {
+    "no image": (_no_image, "no reference image"),
+    "unreadable image": (_break_image, "cannot read the reference image"),
+    "armature missing bones": (_missing_bone, "lacks the bones right_ring2"),
+    "no camera": (_no_camera, "no camera"),
+    "missing checkpoint": (_missing_checkpoint, "nowhere.pt"),
+    "corrupt checkpoint": (_corrupt_checkpoint, "corrupt.pt"),
+    "worker without torch": (_python_without_torch, "Worker Python"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_INPUTS))
+def test_bad_input_reports_and_leaves_the_scene_unchanged(posed_scene, tmp_path, case):
+    spoil, message = BAD_INPUTS[case]
+    spoil(tmp_path)
+    before = snapshot()
+    with pytest.raises(RuntimeError) as err:
+        bpy.ops.ddfho.reconstruct()
+    text = str(err.value)
+    assert message in text, text
+    assert text.count("\n") <= 2  # one line (Blender prefixes "Error: ")
+    assert snapshot() == before

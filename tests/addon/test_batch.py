@@ -1,0 +1,100 @@
+"""Headless batch (``python -m ddfho_addon.batch`` and the ``-P`` script form): one
+mesh per good item, a per-item report, one .blend, and exit code 1 when any item
+failed without stopping the others."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tests.addon.addon_helpers import ROOT, fixed_shape_checkpoint, write_photo
+
+bpy = pytest.importorskip("bpy")
+pytestmark = pytest.mark.bpy
+
+HAND = {"global_orient": [0.3, -0.2, 0.1], "pose": [0.0] * 45, "transl": [0.02, 0.01, 0.5]}
+K = [[200.0, 0, 79.5], [0, 200.0, 59.5], [0, 0, 1]]
+
+
+@pytest.fixture(scope="module")
+def batch_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("batch")
+    write_photo(d / "a.png")
+    write_photo(d / "b.png")
+    (d / "b_hand.json").write_text(json.dumps(HAND))
+    (d / "cam.json").write_text(json.dumps({"K": K, "width": 160, "height": 120}))
+    lines = [
+        {"name": "first", "image": "a.png", "hand": HAND, "camera": {"K": K}},
+        {"name": "missing", "image": "nowhere.png", "hand": HAND, "camera": {"K": K}},
+        {"image": "b.png", "hand": "b_hand.json", "camera": "cam.json"},
+    ]
+    (d / "batch.jsonl").write_text("\n".join(json.dumps(x) for x in lines) + "\n")
+    (d / "good.jsonl").write_text(json.dumps(lines[0]) + "\n")
+    fixed_shape_checkpoint(d / "ck.pt")
+    return d
+
+
+def _run(args, cwd=ROOT):
+    return subprocess.run([sys.executable, *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+
+
+def _common(d, out, manifest="batch.jsonl"):
+    return ["--manifest", str(d / manifest), "--out", str(out), "--python", sys.executable,
+            "--checkpoint", str(d / "ck.pt"), "--quality", "draft"]
+
+
+def test_batch_writes_results_and_reports_the_bad_item(batch_dir, tmp_path):
+    import trimesh
+
+    out = tmp_path / "out"
+    proc = _run(["-m", "ddfho_addon.batch", *_common(batch_dir, out)])
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "item 3/3" in proc.stdout  # the bad item did not stop the batch
+    report = json.loads((out / "report.json").read_text())
+    status = {e["name"]: e["status"] for e in report["items"]}
+    assert status == {"first": "ok", "missing": "failed", "b": "ok"}
+    bad = next(e for e in report["items"] if e["name"] == "missing")
+    assert "nowhere.png" in bad["error"] and bad["line"] == 2
+    for name in ("first", "b"):
+        mesh = trimesh.load(out / f"{name}.ply")
+        assert len(mesh.vertices) > 100
+        # camera frame (OpenCV, metres): the object sits around the hand, 0.5 m in front
+        assert 0.2 < mesh.vertices[:, 2].mean() < 0.8
+    assert not (out / "missing.ply").exists()
+    bpy.ops.wm.open_mainfile(filepath=str(out / "results.blend"))
+    for name in ("first", "b"):
+        coll = bpy.data.collections[f"DDF-HO {name}"]
+        kinds = sorted(o.type for o in coll.objects)
+        assert kinds == ["ARMATURE", "CAMERA", "MESH", "MESH"], kinds
+    assert "DDF-HO missing" not in bpy.data.collections
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+def test_batch_result_matches_its_mesh_file(batch_dir, tmp_path):
+    """The object in results.blend, seen from its camera, is the mesh file (camera frame)."""
+    import trimesh
+    from ddfho.geometry.blender_camera import opencv_from_blender_matrix_world
+
+    out = tmp_path / "out"
+    proc = _run([str(ROOT / "ddfho_addon" / "batch.py"), "--", *_common(batch_dir, out, "good.jsonl")], cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    mesh = trimesh.load(out / "first.ply")
+    bpy.ops.wm.open_mainfile(filepath=str(out / "results.blend"))
+    obj = bpy.data.objects["first"]
+    cam = bpy.data.objects["first camera"]
+    world = np.array([obj.matrix_world @ v.co for v in obj.data.vertices])
+    R, t = opencv_from_blender_matrix_world(np.array(cam.matrix_world))
+    from scipy.spatial import cKDTree
+
+    gap, _ = cKDTree(mesh.vertices).query(world @ R.T + t)
+    assert len(world) == len(mesh.vertices) and gap.max() < 1e-5
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+def test_batch_bad_arguments_exit_2(tmp_path):
+    proc = _run(["-m", "ddfho_addon.batch", "--manifest", str(tmp_path / "none.jsonl"), "--out", str(tmp_path / "o")])
+    assert proc.returncode == 2 and "manifest" in proc.stderr and "not found" in proc.stderr
