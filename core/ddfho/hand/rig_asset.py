@@ -1,0 +1,78 @@
+"""The open hand as a file Blender can read without torch: mesh, skin weights, joints.
+
+Blender's Python has no torch, so it cannot build :func:`ddfho.hand.open_hand`; the
+add-on reads this shipped snapshot instead.  A test checks that the snapshot still
+equals ``open_hand()``; after changing the template, regenerate it with::
+
+    python -m ddfho.hand.rig_asset --write
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from ddfho.errors import DdfhoError
+
+#: The shipped snapshot (package data).
+RIG_ASSET_PATH = Path(__file__).with_name("data") / "open_hand_rig.npz"
+REGENERATE = "python -m ddfho.hand.rig_asset --write"
+_KEYS = ("vertices", "faces", "weights", "joints")
+
+
+def build_rig_asset() -> dict[str, np.ndarray]:
+    """The open hand's rig data, from :func:`ddfho.hand.open_hand` (needs torch).
+
+    Returns:
+        ``vertices`` (V, 3) float32 rest vertices, hand frame, metres; ``faces`` (F, 3)
+        int32; ``weights`` (V, 16) float32 skin weights over the MANO joints (rows sum
+        to 1); ``joints`` (21, 3) float64 rest extended joints (16 MANO joints, then
+        the 5 tips), hand frame, metres.
+    """
+    import torch
+
+    from ddfho.hand.open_template import open_hand
+
+    hand = open_hand(torch.float64)
+    return {
+        "vertices": hand.v_template.numpy().astype(np.float32),
+        "faces": hand.faces.numpy().astype(np.int32),
+        "weights": hand.weights.numpy().astype(np.float32),
+        "joints": torch.cat([hand.j_template, hand.tip_rest]).numpy(),
+    }
+
+
+def write_rig_asset(path: str | Path = RIG_ASSET_PATH) -> Path:
+    """Write :func:`build_rig_asset` to ``path`` (compressed npz); returns the path."""
+    from ddfho.io_utils import atomic_path
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **build_rig_asset())
+    return path
+
+
+def load_rig_asset(path: str | Path = RIG_ASSET_PATH) -> dict[str, np.ndarray]:
+    """Read the rig asset (numpy only; arrays as in :func:`build_rig_asset`)."""
+    try:
+        with np.load(path) as data:
+            return {k: data[k] for k in _KEYS}
+    except (OSError, KeyError, ValueError) as exc:
+        raise DdfhoError(f"cannot read the hand rig asset {path} ({exc}); reinstall ddfho or run "
+                         f"`{REGENERATE}`") from None
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--write", action="store_true", help=f"regenerate {RIG_ASSET_PATH.name}")
+    args = parser.parse_args(argv)
+    if not args.write:
+        parser.error("nothing to do; pass --write to regenerate the asset")
+    print(write_rig_asset())
+
+
+if __name__ == "__main__":
+    main()
