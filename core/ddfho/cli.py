@@ -140,12 +140,16 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 def _cmd_reconstruct(args: argparse.Namespace) -> int:
     from ddfho.recon.photo import reconstruct_photo
 
-    if not args.checkpoint:
-        raise DdfhoError("pass --checkpoint CK (a model trained with `ddfho train`); no default model ships yet")
     path = reconstruct_photo(args.image, args.hand, args.camera, args.checkpoint, args.output, frame=args.frame,
                              quality=args.quality, device=args.device, mano=args.mano, progress=not args.quiet)
     print(f"wrote {path}")
     return 0
+
+
+def _cmd_worker(args: argparse.Namespace) -> int:
+    from ddfho.worker.server import run
+
+    return run(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -230,7 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--image", required=True)
     rc.add_argument("--hand", required=True, metavar="H.json", help="hand pose (docs/conventions.md)")
     rc.add_argument("--camera", required=True, metavar="C.json", help='{"K": 3x3} or fx, fy, cx, cy')
-    rc.add_argument("--checkpoint", metavar="CK")
+    rc.add_argument("--checkpoint", metavar="CK", help="trained model (default: the installed default model)")
     rc.add_argument("-o", "--output", required=True, help="out.glb | .obj | .ply")
     rc.add_argument("--frame", default="camera", choices=("camera", "hand"), help="frame of the written mesh")
     rc.add_argument("--quality", default="normal", choices=("draft", "normal", "high"))
@@ -238,6 +242,13 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--mano", metavar="PKL")
     rc.add_argument("--quiet", action="store_true")
     rc.set_defaults(func=_cmd_reconstruct)
+
+    from ddfho.worker.server import DESCRIPTION, add_arguments
+
+    wk = sub.add_parser("worker", help="reconstruct in a separate process driven over pipes (the Blender add-on)",
+                        description=DESCRIPTION)
+    add_arguments(wk)
+    wk.set_defaults(func=_cmd_worker)
     return parser
 
 

@@ -35,28 +35,38 @@ def read_json_object(path: str | Path, what: str) -> dict:
 
 def read_pose_file(path: str | Path) -> dict:
     """``{"side", "pose" (45,), "global_orient" (3,), "transl" (3,), "betas" or None}`` as float64 arrays."""
-    data = read_json_object(path, "hand pose")
+    return pose_from_dict(read_json_object(path, "hand pose"), f"hand pose file {path}")
+
+
+def pose_from_dict(data, where: str = "hand pose") -> dict:
+    """A hand pose given as a JSON-like object (as in a pose file), checked; ``where``
+    names its source in the error messages.  Returns what :func:`read_pose_file` does."""
+    if not isinstance(data, dict):
+        raise DdfhoError(f"{where} must be a JSON object")
     if "pose" not in data:
-        raise DdfhoError(f"hand pose file {path} needs a 'pose' entry (45 numbers) and optional 'global_orient', "
+        raise DdfhoError(f"{where} needs a 'pose' entry (45 numbers) and optional 'global_orient', "
                          "'transl' (3 numbers each), 'betas' and 'side' ('right' or 'left')")
     unknown = set(data) - _KEYS
     if unknown:
-        raise DdfhoError(f"hand pose file {path} has unknown entries {sorted(unknown)}; allowed: "
+        raise DdfhoError(f"{where} has unknown entries {sorted(unknown)}; allowed: "
                          f"{', '.join(sorted(_KEYS))}")
     side = data.get("side", "right")
     if side not in ("right", "left"):
-        raise DdfhoError(f"hand pose file {path}: side must be 'right' or 'left', got {side!r}")
+        raise DdfhoError(f"{where}: side must be 'right' or 'left', got {side!r}")
     out: dict = {"side": side, "betas": None}
     for key, size in (("pose", 45), ("global_orient", 3), ("transl", 3)):
         try:
             a = np.asarray(data.get(key, [0.0] * size), dtype=np.float64)
         except (TypeError, ValueError) as exc:
-            raise DdfhoError(f"hand pose file {path}: '{key}' must be a list of numbers ({exc})") from None
+            raise DdfhoError(f"{where}: '{key}' must be a list of numbers ({exc})") from None
         if a.shape != (size,):
-            raise DdfhoError(f"hand pose file {path}: '{key}' has {a.size} values, expected {size}")
+            raise DdfhoError(f"{where}: '{key}' has {a.size} values, expected {size}")
         out[key] = a
     if data.get("betas") is not None:
-        out["betas"] = np.asarray(data["betas"], dtype=np.float64).reshape(-1)
+        try:
+            out["betas"] = np.asarray(data["betas"], dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise DdfhoError(f"{where}: 'betas' must be a list of numbers ({exc})") from None
     if not all(np.isfinite(v).all() for v in out.values() if isinstance(v, np.ndarray)):
-        raise DdfhoError(f"hand pose file {path} contains NaN or infinite values")
+        raise DdfhoError(f"{where} contains NaN or infinite values")
     return out

@@ -1,0 +1,89 @@
+"""A tiny checkpoint (configs/test.yaml), a synthetic photo and request, and fake
+interpreters, shared by the worker tests."""
+
+import os
+import stat
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _checkpoint(path: Path, vis_bias: float) -> Path:
+    """An untrained test-config model whose heads say "hit at distance ~0.85" for
+    every ray (vis_bias > 0) or "no hit" for every ray (vis_bias < 0): the worker's
+    whole path runs on it in seconds and yields a surface (or none) for sure."""
+    from ddfho.checkpoint import save_checkpoint
+    from ddfho.config import load_config
+    from ddfho.model.factory import build_model
+
+    cfg = load_config(ROOT / "configs" / "test.yaml")
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    with torch.no_grad():
+        model.vis_head.weight.zero_()
+        model.vis_head.bias.fill_(vis_bias)
+        model.dist_head[0].weight.zero_()
+        model.dist_head[0].bias.fill_(0.3)
+    return save_checkpoint(path, model=model, cfg=cfg, step=0, epoch=0)
+
+
+@pytest.fixture(scope="session")
+def checkpoints(tmp_path_factory):
+    root = tmp_path_factory.mktemp("checkpoints")
+    corrupt = root / "corrupt.pt"
+    corrupt.write_bytes(b"\x00 not a checkpoint")
+    return {"good": _checkpoint(root / "good.pt", 6.0), "empty": _checkpoint(root / "empty.pt", -6.0),
+            "corrupt": corrupt, "missing": root / "missing.pt"}
+
+
+@pytest.fixture(scope="session")
+def photo(tmp_path_factory):
+    """A 128 x 96 noise image; the hand 0.5 m in front of the camera."""
+    from PIL import Image
+
+    path = tmp_path_factory.mktemp("photo") / "photo.png"
+    pixels = (np.random.default_rng(0).random((96, 128, 3)) * 255).astype(np.uint8)
+    Image.fromarray(pixels).save(path)
+    return path
+
+
+@pytest.fixture()
+def make_request(tmp_path, checkpoints, photo):
+    def make(checkpoint="good", **overrides) -> dict:
+        request = {
+            "image": str(photo), "K": [[120.0, 0.0, 64.0], [0.0, 120.0, 48.0], [0.0, 0.0, 1.0]], "image_size": [128, 96],
+            "hand": {"global_orient": [np.pi, 0.0, 0.0], "pose": [0.0] * 45, "transl": [0.0, 0.0, 0.5],
+                     "side": "right"},
+            "checkpoint": str(checkpoints[checkpoint]), "quality": "draft", "device": "cpu",
+            "output": str(tmp_path / "out" / "mesh.npz"),
+        }
+        request.update(overrides)
+        return request
+
+    return make
+
+
+@pytest.fixture()
+def fake_python(tmp_path):
+    """fake_python(body) -> path of an executable shell script standing in for python."""
+
+    def make(body: str, name: str = "python") -> str:
+        path = tmp_path / "fake" / name
+        path.parent.mkdir(exist_ok=True)
+        path.write_text("#!/bin/sh\n" + body + "\n")
+        path.chmod(path.stat().st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
+        return str(path)
+
+    return make
+
+
+@pytest.fixture(autouse=True)
+def _isolated_config(tmp_path, monkeypatch):
+    """Never read or write the user's worker registration."""
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+    monkeypatch.delenv("DDFHO_WORKER_PYTHON", raising=False)
+    os.environ.pop("PYTHONHOME", None)
