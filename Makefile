@@ -24,6 +24,8 @@ venv:
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q -c constraints.txt -e '.[test]'
 	$(PY) -c "import ddfho, torch, bpy, trimesh, embreex; print('ddfho', ddfho.__version__, '| torch', torch.__version__, '| bpy', bpy.app.version_string)"
+	@# Tell the Blender add-on where its worker interpreter is (~/.config/ddfho/worker.json).
+	$(VENV)/bin/ddfho worker --register
 
 test:
 	$(VENV)/bin/pytest -q

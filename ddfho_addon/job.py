@@ -275,7 +275,8 @@ def _material():
     if mat is None:
         mat = bpy.data.materials.new(MATERIAL_NAME)
         mat.diffuse_color = (0.85, 0.55, 0.25, 1.0)
-        mat.use_nodes = True
+        if mat.node_tree is None:  # Blender < 5 makes node trees only on request
+            mat.use_nodes = True
         bsdf = mat.node_tree.nodes.get("Principled BSDF")
         if bsdf is not None:
             bsdf.inputs["Base Color"].default_value = (0.85, 0.55, 0.25, 1.0)

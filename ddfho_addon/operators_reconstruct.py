@@ -1,10 +1,11 @@
 """``ddfho.reconstruct``: image + camera + posed hand -> the held object as a mesh.
 
 Interactive runs are modal: :meth:`invoke` checks the inputs, starts the worker and
-returns at once; a timer polls the worker, shows progress in the panel and the status
-bar, and Esc (or the panel's Cancel) stops it.  Success adds one object in one undo
-step; failure or cancel reports and leaves the scene as it was.  Without a window
-(``blender -b``) the same job runs blocking in :meth:`execute`.
+returns at once; a timer polls the worker (:func:`update_status`: progress in the
+panel and the status bar), and Esc (or the panel's Cancel) stops it.  Success adds
+one object in one undo step (:func:`finish_job`); failure or cancel reports and leaves
+the scene as it was.  Without a window (``blender -b``) the same job runs blocking in
+:meth:`execute`.  The three steps are module functions so tests drive them directly.
 """
 
 from __future__ import annotations
@@ -26,11 +27,74 @@ def _status(context):
     return context.window_manager.ddfho_status
 
 
-def _redraw(context) -> None:
+def prepare_job(context) -> ReconstructionJob:
+    """Check the panel's inputs and start a job (returns at once; changes no scene data).
+
+    Raises:
+        DdfhoError: a one-line message about the first bad input.
+    """
+    props = context.scene.ddfho
+    settings = worker_settings(context, props.checkpoint)
+    if settings.checkpoint and not os.path.isfile(settings.checkpoint):
+        raise DdfhoError(f"the checkpoint {settings.checkpoint} does not exist; set the DDF-HO panel's Checkpoint "
+                         "(or the add-on preference) to a trained .pt file, or clear it for the default model")
+    t0 = time.monotonic()
+    job = ReconstructionJob(gather_inputs(context, props), settings)
+    job.start()
+    job.invoke_seconds = time.monotonic() - t0
+    status = _status(context)
+    status.running, status.progress, status.stage, status.message = True, 0.0, "starting", ""
+    status.cancel_requested = False
+    _ACTIVE["job"] = job
+    return job
+
+
+def update_status(context, job: ReconstructionJob) -> bool:
+    """Poll the worker and show its progress; True once the job is over."""
+    status = _status(context)
+    if status.cancel_requested and not job.cancelled:
+        job.cancel()
+        status.stage = "cancelling"
+    job.poll()
+    status.progress = job.fraction
+    status.stage = job.stage
+    if context.workspace is not None:
+        context.workspace.status_text_set(None if job.done else
+                                          f"DDF-HO: {job.stage} {job.fraction:.0%} (Esc to cancel)")
     for window in context.window_manager.windows:
         for area in window.screen.areas:
             if area.type == "VIEW_3D":
                 area.tag_redraw()
+    return job.done
+
+
+def finish_job(context, job: ReconstructionJob) -> tuple[set[str], str, str]:
+    """Insert the result (the one scene change) or explain why not.
+
+    Returns:
+        (operator result, report level, message).
+    """
+    status = _status(context)
+    try:
+        if job.cancelled:
+            outcome = {"CANCELLED"}, "WARNING", "reconstruction cancelled; the scene is unchanged"
+        elif job.error is not None:
+            outcome = {"CANCELLED"}, "ERROR", job.error
+        else:
+            try:
+                vertices, faces = job.mesh()
+            except DdfhoError as exc:
+                outcome = {"CANCELLED"}, "ERROR", str(exc)
+            else:
+                obj = insert_result(context, job.inputs.name, vertices, faces)
+                outcome = {"FINISHED"}, "INFO", f"added '{obj.name}' ({len(vertices)} vertices)"
+    finally:
+        job.close()
+        status.running = False
+        status.cancel_requested = False
+        _ACTIVE.pop("job", None)
+    status.message = outcome[2]
+    return outcome
 
 
 class DDFHO_OT_reconstruct(bpy.types.Operator):
@@ -47,102 +111,62 @@ class DDFHO_OT_reconstruct(bpy.types.Operator):
     def poll(cls, context):
         return "job" not in _ACTIVE and context.scene is not None
 
-    def _prepare(self, context) -> ReconstructionJob | None:
-        props = context.scene.ddfho
-        settings = worker_settings(context, props.checkpoint)
+    def _start(self, context) -> ReconstructionJob | None:
         try:
-            if settings.checkpoint and not os.path.isfile(settings.checkpoint):
-                raise DdfhoError(f"the checkpoint {settings.checkpoint} does not exist; set the DDF-HO panel's "
-                                 "Checkpoint (or the add-on preference) to a trained .pt file, or clear it for "
-                                 "the default model")
-            inputs = gather_inputs(context, props)
+            return prepare_job(context)
         except DdfhoError as exc:
-            self.report({"ERROR"}, str(exc))
+            self.report({"ERROR"}, f"DDF-HO: {exc}")
             return None
-        return ReconstructionJob(inputs, settings)
 
-    def _finish(self, context, job: ReconstructionJob) -> set[str]:
-        """Insert the result (or report why not); returns the operator's result."""
-        status = _status(context)
-        try:
-            if job.cancelled:
-                status.message = "cancelled"
-                self.report({"WARNING"}, "DDF-HO: reconstruction cancelled; the scene is unchanged")
-                return {"CANCELLED"}
-            if job.error is not None:
-                status.message = job.error
-                self.report({"ERROR"}, f"DDF-HO: {job.error}")
-                return {"CANCELLED"}
-            try:
-                vertices, faces = job.mesh()
-            except DdfhoError as exc:
-                status.message = str(exc)
-                self.report({"ERROR"}, f"DDF-HO: {exc}")
-                return {"CANCELLED"}
-            obj = insert_result(context, job.inputs.name, vertices, faces)
-            status.message = f"added '{obj.name}' ({len(vertices)} vertices)"
-            self.report({"INFO"}, f"DDF-HO: {status.message}")
-            return {"FINISHED"}
-        finally:
-            job.close()
-            status.running = False
-            status.cancel_requested = False
-            _ACTIVE.pop("job", None)
+    def _end(self, context, job) -> set[str]:
+        result, level, message = finish_job(context, job)
+        self.report({level}, f"DDF-HO: {message}")
+        return result
 
-    # ------------------------------------------------------------- headless
-    def execute(self, context):
-        job = self._prepare(context)
+    def execute(self, context):  # blocking: background mode and scripts
+        job = self._start(context)
         if job is None:
             return {"CANCELLED"}
-        _ACTIVE["job"] = job
-        _status(context).running = True
-        job.start()
-        job.wait(on_event=lambda j, e: print(f"DDF-HO: {e['type']} {j.stage} {j.fraction:.0%}") if e["type"] == "progress" else None)
-        return self._finish(context, job)
+        shown = [-1]
 
-    # ------------------------------------------------------------- interactive
+        def show(j, event):
+            if event["type"] == "progress" and int(10 * j.fraction) > shown[0]:
+                shown[0] = int(10 * j.fraction)
+                print(f"DDF-HO: {j.stage} {j.fraction:.0%}", flush=True)
+
+        job.wait(on_event=show)
+        return self._end(context, job)
+
     def invoke(self, context, event):
         if context.window is None:  # no event loop to poll from
             return self.execute(context)
-        t0 = time.monotonic()
-        job = self._prepare(context)
+        job = self._start(context)
         if job is None:
             return {"CANCELLED"}
-        _ACTIVE["job"] = job
-        status = _status(context)
-        status.running, status.progress, status.stage, status.message = True, 0.0, "starting", ""
-        status.cancel_requested = False
-        job.start()
         self._job = job
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.1, window=context.window)
         wm.modal_handler_add(self)
         wm.progress_begin(0, 100)
-        job.invoke_seconds = time.monotonic() - t0
         return {"RUNNING_MODAL"}
 
     def modal(self, context, event):
-        job = self._job
-        status = _status(context)
-        if event.type == "ESC" or status.cancel_requested:
-            job.cancel()
-            status.stage = "cancelling"
-        if event.type != "TIMER" and not job.done:
+        if event.type == "ESC":
+            _status(context).cancel_requested = True
+        if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        job.poll()
-        status.progress, status.stage = job.fraction, job.stage
-        context.window_manager.progress_update(int(100 * job.fraction))
-        if context.workspace is not None:
-            context.workspace.status_text_set(f"DDF-HO: {job.stage} {job.fraction:.0%} (Esc to cancel)")
-        _redraw(context)
-        if not job.done:
+        done = update_status(context, self._job)
+        context.window_manager.progress_update(int(100 * self._job.fraction))
+        if not done:
             return {"PASS_THROUGH"}
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
-        return self._finish(context, job)
+        context.window_manager.event_timer_remove(self._timer)
+        context.window_manager.progress_end()
+        return self._end(context, self._job)
+
+    def cancel(self, context):  # Blender ends the modal (file load, quit)
+        if self._job is not None:
+            self._job.cancel()
+            finish_job(context, self._job)
 
 
 class DDFHO_OT_cancel(bpy.types.Operator):
@@ -157,9 +181,6 @@ class DDFHO_OT_cancel(bpy.types.Operator):
 
     def execute(self, context):
         _status(context).cancel_requested = True
-        job = _ACTIVE.get("job")
-        if job is not None:
-            job.cancel()
         return {"FINISHED"}
 
 

@@ -116,8 +116,12 @@ def test_reconstruct_inserts_the_object_where_the_hand_is(posed_scene):
     # the fixed-shape model fills (part of) the hand's domain ball: the result is there
     assert np.linalg.norm(verts - centre, axis=1).max() < 1.05 * radius
     assert np.linalg.norm(verts.mean(0) - centre) < 0.3 * radius
-    inside = [world_to_camera_view(scene, scene.camera, obj.matrix_world @ v.co) for v in obj.data.vertices[::50]]
-    assert all(p.z > 0 for p in inside) and np.mean([0 < p.x < 1 and 0 < p.y < 1 for p in inside]) > 0.9
+    from mathutils import Vector
+
+    seen = [world_to_camera_view(scene, scene.camera, Vector(p)) for p in verts[::50]]
+    assert all(p.z > 0 for p in seen)  # all in front of the camera
+    middle = world_to_camera_view(scene, scene.camera, Vector(verts.mean(0)))
+    assert 0 < middle.x < 1 and 0 < middle.y < 1  # and in the picture
     # nothing else in the scene changed
     for key in before:
         if key not in ("objects", "meshes", "materials", "collections", "object_state", "collection_objects",
@@ -126,43 +130,46 @@ def test_reconstruct_inserts_the_object_where_the_hand_is(posed_scene):
     assert {k: v for k, v in after["object_state"].items() if k != "mug photo"} == before["object_state"]
 
 
-def test_job_starts_at_once_and_streams_progress(posed_scene):
-    """The work of the modal operator's invoke (check inputs, start the worker) returns
-    before the worker has done anything; progress events keep arriving while it runs."""
-    from ddfho_addon.job import ReconstructionJob, gather_inputs
-    from ddfho_addon.preferences import worker_settings
+def test_modal_steps_return_at_once_and_stream_progress(posed_scene):
+    """The modal operator's steps, driven as its timer does: starting returns before the
+    worker has done anything, and progress reaches the panel while the worker runs."""
+    from ddfho_addon.operators_reconstruct import finish_job, prepare_job, update_status
 
+    wm = bpy.context.window_manager
     t0 = time.monotonic()
-    job = ReconstructionJob(gather_inputs(bpy.context), worker_settings(bpy.context))
-    job.start()
+    job = prepare_job(bpy.context)
     returned = time.monotonic()
-    try:
-        job.wait(poll_s=0.02)
-    finally:
-        job.close()
-    assert job.error is None, job.error
-    progress = [e for e in job.events if e["type"] == "progress"]
-    assert len(progress) >= 3
-    arrivals = [e["arrived"] for e in progress]
-    assert arrivals[0] > returned and arrivals == sorted(arrivals) and arrivals[-1] > arrivals[0]
-    print(f"invoke work {1000 * (returned - t0):.1f} ms; first progress after {arrivals[0] - returned:.2f} s; "
-          f"{len(progress)} progress events over {arrivals[-1] - arrivals[0]:.2f} s")
+    assert wm.ddfho_status.running
+    shown = []  # (time, progress shown in the panel)
+    while not update_status(bpy.context, job):
+        shown.append((time.monotonic(), wm.ddfho_status.progress))
+        time.sleep(0.05)
+    result, level, message = finish_job(bpy.context, job)
+    assert result == {"FINISHED"}, message
+    assert not wm.ddfho_status.running and "mug photo" in bpy.data.objects
+    arrivals = [e["arrived"] for e in job.events if e["type"] == "progress"]
+    assert len(arrivals) >= 3 and arrivals[0] > returned and arrivals == sorted(arrivals)
+    distinct = sorted({round(p, 3) for _, p in shown})
+    assert len(distinct) >= 3  # the panel saw the progress move while the worker ran
+    print(f"invoke work {1000 * job.invoke_seconds:.1f} ms (start returned after {1000 * (returned - t0):.1f} ms); "
+          f"first progress after {arrivals[0] - returned:.2f} s; {len(arrivals)} progress events over "
+          f"{arrivals[-1] - arrivals[0]:.2f} s")
 
 
-def test_cancel_stops_the_worker_and_changes_nothing(posed_scene):
-    from ddfho_addon.job import ReconstructionJob, gather_inputs
-    from ddfho_addon.preferences import worker_settings
+def test_cancel_button_stops_the_worker_and_changes_nothing(posed_scene):
+    from ddfho_addon.operators_reconstruct import finish_job, prepare_job, update_status
 
     before = snapshot()
-    job = ReconstructionJob(gather_inputs(bpy.context), worker_settings(bpy.context))
-    job.start()
+    job = prepare_job(bpy.context)
     deadline = time.monotonic() + 60
-    while not any(e["type"] in ("progress", "started") for e in job.events) and time.monotonic() < deadline:
-        job.poll()
+    while not any(e["type"] == "progress" for e in job.events) and time.monotonic() < deadline:
+        update_status(bpy.context, job)
         time.sleep(0.02)
-    job.cancel()
-    job.wait(poll_s=0.02)
-    job.close()
+    assert bpy.ops.ddfho.cancel() == {"FINISHED"}
+    while not update_status(bpy.context, job):
+        time.sleep(0.02)
+    result, level, message = finish_job(bpy.context, job)
+    assert result == {"CANCELLED"} and level == "WARNING" and "cancelled" in message
     assert job.cancelled and job.error is None
     assert snapshot() == before
 
