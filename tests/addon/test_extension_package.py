@@ -193,3 +193,51 @@ def test_installs_and_enables_without_torch(extension_zip, tmp_path):
     site_packages = user / "extensions" / ".local" / "lib" / f"python{sys.version_info[0]}.{sys.version_info[1]}"
     for name, path in restarted["modules"].items():
         assert Path(path).is_relative_to(site_packages), (name, path)
+
+
+# A later session of an installed extension: reconstruct with the add-on from the zip
+# (its bundled ddfho; torch unimportable in Blender) and a worker in this venv.
+RECONSTRUCT_SCRIPT = textwrap.dedent(
+    """
+    import json, sys
+    sys.modules["torch"] = None
+    import bpy, addon_utils
+
+    MODULE = {module!r}
+    photo, checkpoint, worker = sys.argv[1:4]
+    addon_utils.enable(MODULE, default_set=True)
+    prefs = bpy.context.preferences.addons[MODULE].preferences
+    prefs.worker_python, prefs.checkpoint = worker, checkpoint
+    steps = [sorted(bpy.ops.ddfho.set_reference(filepath=photo, focal_px=200.0)),
+             sorted(bpy.ops.ddfho.add_hand(preset="wrap")),]
+    bpy.context.scene.ddfho.quality = "draft"
+    steps.append(sorted(bpy.ops.ddfho.reconstruct()))
+    obj = bpy.data.objects.get("photo")
+    import ddfho
+    print("REPORT " + json.dumps({{"steps": steps, "vertices": len(obj.data.vertices) if obj else 0,
+                                  "collection": [c.name for c in obj.users_collection] if obj else [],
+                                  "ddfho": ddfho.__file__}}))
+    """
+).format(module=ADDON_MODULE)
+
+
+def test_installed_extension_reconstructs_through_the_worker(extension_zip, tmp_path):
+    from tests.addon.addon_helpers import fixed_shape_checkpoint, write_photo
+
+    user = tmp_path / "blender-user"
+    (user / "extensions" / "user_default").mkdir(parents=True)
+    run_session("install", extension_zip, user, tmp_path)
+    photo = write_photo(tmp_path / "photo.png")
+    checkpoint = fixed_shape_checkpoint(tmp_path / "fixed.pt")
+    script = tmp_path / "reconstruct.py"
+    script.write_text(RECONSTRUCT_SCRIPT)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["BLENDER_USER_RESOURCES"] = str(user)
+    proc = run_python([str(script), str(photo), str(checkpoint), sys.executable], env=env, cwd=tmp_path, timeout=300)
+    output = proc.stdout + proc.stderr
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("REPORT ")]
+    assert proc.returncode == 0 and lines, output
+    report = json.loads(lines[-1].removeprefix("REPORT "))
+    assert report["steps"] == [["FINISHED"]] * 3, output
+    assert report["vertices"] > 100 and report["collection"] == ["DDF-HO"], output
+    assert Path(report["ddfho"]).is_relative_to(user / "extensions" / ".local"), report["ddfho"]
