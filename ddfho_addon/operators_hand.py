@@ -86,11 +86,4 @@ class DDFHO_OT_hand_preset(bpy.types.Operator):
 _CLASSES = (DDFHO_OT_add_hand, DDFHO_OT_hand_preset)
 
 
-def register() -> None:
-    for cls in _CLASSES:
-        bpy.utils.register_class(cls)
-
-
-def unregister() -> None:
-    for cls in reversed(_CLASSES):
-        bpy.utils.unregister_class(cls)
+register, unregister = bpy.utils.register_classes_factory(_CLASSES)

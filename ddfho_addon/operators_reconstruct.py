@@ -187,14 +187,11 @@ class DDFHO_OT_cancel(bpy.types.Operator):
 _CLASSES = (DDFHO_OT_reconstruct, DDFHO_OT_cancel)
 
 
-def register() -> None:
-    for cls in _CLASSES:
-        bpy.utils.register_class(cls)
+register, _unregister_classes = bpy.utils.register_classes_factory(_CLASSES)
 
 
 def unregister() -> None:
     job = _ACTIVE.pop("job", None)
     if job is not None:
         job.close()
-    for cls in reversed(_CLASSES):
-        bpy.utils.unregister_class(cls)
+    _unregister_classes()

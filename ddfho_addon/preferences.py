@@ -101,11 +101,4 @@ class DDFHO_OT_check_worker(bpy.types.Operator):
 _CLASSES = (DDFHO_AP_preferences, DDFHO_OT_check_worker)
 
 
-def register() -> None:
-    for cls in _CLASSES:
-        bpy.utils.register_class(cls)
-
-
-def unregister() -> None:
-    for cls in reversed(_CLASSES):
-        bpy.utils.unregister_class(cls)
+register, unregister = bpy.utils.register_classes_factory(_CLASSES)

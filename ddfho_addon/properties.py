@@ -45,9 +45,11 @@ class DDFHO_PG_status(bpy.types.PropertyGroup):
 _CLASSES = (DDFHO_PG_inputs, DDFHO_PG_status)
 
 
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(_CLASSES)
+
+
 def register() -> None:
-    for cls in _CLASSES:
-        bpy.utils.register_class(cls)
+    _register_classes()
     bpy.types.Scene.ddfho = PointerProperty(type=DDFHO_PG_inputs)
     bpy.types.WindowManager.ddfho_status = PointerProperty(type=DDFHO_PG_status)
 
@@ -55,5 +57,4 @@ def register() -> None:
 def unregister() -> None:
     del bpy.types.WindowManager.ddfho_status
     del bpy.types.Scene.ddfho
-    for cls in reversed(_CLASSES):
-        bpy.utils.unregister_class(cls)
+    _unregister_classes()

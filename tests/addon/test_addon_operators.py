@@ -212,6 +212,24 @@ def _python_without_torch(tmp_path):
     bpy.context.preferences.addons[ADDON].preferences.worker_python = str(venv / "bin" / "python")
 
 
+def _fake_worker(tmp_path, body: str) -> str:
+    script = tmp_path / "fake-python"
+    script.write_text("#!/bin/sh\n" + body + "\n")
+    script.chmod(0o755)
+    return str(script)
+
+
+def _crashing_worker(tmp_path):
+    prefs = bpy.context.preferences.addons[ADDON].preferences
+    prefs.worker_python = _fake_worker(tmp_path, "echo 'Segmentation fault' >&2; exit 139")
+
+
+def _hanging_worker(tmp_path):
+    prefs = bpy.context.preferences.addons[ADDON].preferences
+    prefs.worker_python = _fake_worker(tmp_path, "exec sleep 120")
+    prefs.stall_timeout_s = 5.0
+
+
 BAD_INPUTS = {
     "no image": (_no_image, "no reference image"),
     "unreadable image": (_break_image, "cannot read the reference image"),
@@ -220,6 +238,8 @@ BAD_INPUTS = {
     "missing checkpoint": (_missing_checkpoint, "nowhere.pt"),
     "corrupt checkpoint": (_corrupt_checkpoint, "corrupt.pt"),
     "worker without torch": (_python_without_torch, "Worker Python"),
+    "crashing worker": (_crashing_worker, "139"),
+    "hanging worker": (_hanging_worker, "stopped responding"),
 }
 
 

@@ -36,7 +36,9 @@ BLENDER_FROM_OPENCV_AXES = np.diag([1.0, -1.0, -1.0])
 SENSOR_FITS = ("AUTO", "HORIZONTAL", "VERTICAL")
 
 
-def _matrix(x, name: str, shape: tuple[int, ...]) -> np.ndarray:
+def finite_array(x, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    """``x`` as a float64 array of ``shape`` with finite values, or a one-line
+    DdfhoError naming ``name`` (for numbers that come from users or Blender)."""
     try:
         a = np.array(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -44,7 +46,7 @@ def _matrix(x, name: str, shape: tuple[int, ...]) -> np.ndarray:
     if a.shape != shape:
         raise DdfhoError(f"{name} has shape {a.shape}, expected {shape}; pass a {shape} array")
     if not np.isfinite(a).all():
-        raise DdfhoError(f"{name} contains NaN or infinite values; fix the camera values")
+        raise DdfhoError(f"{name} contains NaN or infinite values; pass finite numbers")
     return a
 
 
@@ -100,7 +102,7 @@ def opencv_from_blender_matrix_world(matrix_world) -> tuple[np.ndarray, np.ndarr
         ``(R (3, 3), t (3,))`` float64 with ``x_cam_opencv = R @ x_world + t``,
         ``t`` in the scene's units (metres in ddfho scenes).
     """
-    m = _matrix(matrix_world, "matrix_world", (4, 4))
+    m = finite_array(matrix_world, "matrix_world", (4, 4))
     rot_bl = _rotation_without_scale(m[:3, :3])
     center = m[:3, 3]
     R = flip_camera_axes(rot_bl).T
@@ -118,8 +120,8 @@ def blender_matrix_world_from_opencv(R, t) -> np.ndarray:
     Returns:
         (4, 4) float64, unit scale; assign with ``obj.matrix_world = Matrix(M.tolist())``.
     """
-    R = _matrix(R, "R", (3, 3))
-    t = _matrix(t, "t", (3,))
+    R = finite_array(R, "R", (3, 3))
+    t = finite_array(t, "t", (3,))
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
         raise DdfhoError("R is not a rotation matrix (orthonormal, det +1); orthonormalise it first")
     m = np.eye(4)
@@ -217,7 +219,7 @@ def blender_from_intrinsics(K, res_x: int, res_y: int, sensor_width_mm: float = 
     Returns:
         ``dict(lens=mm, shift_x=..., shift_y=..., sensor_fit='AUTO', sensor_width=mm)``.
     """
-    K = _matrix(K, "K", (3, 3))
+    K = finite_array(K, "K", (3, 3))
     w, h = blender_resolution(res_x, res_y, 100)
     sw = _positive(sensor_width_mm, "sensor_width_mm")
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]

@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from ddfho.errors import DdfhoError
-from ddfho.geometry.blender_camera import opencv_from_blender_matrix_world
+from ddfho.geometry.blender_camera import finite_array, opencv_from_blender_matrix_world
 from ddfho.hand import skeleton
 from ddfho.hand.template_skeleton import rest_extended_joints
 
@@ -153,7 +153,7 @@ def bone_specs(joints21=None) -> list[dict]:
         a finger's last joint to its tip); a tip bone starts at the tip and reaches
         1 cm further along the last finger bone.
     """
-    joints = rest_extended_joints() if joints21 is None else _array(joints21, "joints21", (21, 3))
+    joints = rest_extended_joints() if joints21 is None else finite_array(joints21, "joints21", (21, 3))
     tip_of = {skeleton.FINGER_JOINTS[f][2]: skeleton.TIP_IDS[f] for f in skeleton.FINGERS}
     kids = skeleton.children()
     specs = []
@@ -171,18 +171,6 @@ def bone_specs(joints21=None) -> list[dict]:
 
 
 # ---------------------------------------------------------------- checks and frames
-
-def _array(x, name: str, shape: tuple[int, ...]) -> np.ndarray:
-    try:
-        a = np.array(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise DdfhoError(f"{name} is not numeric ({exc}); pass an array of numbers") from None
-    if a.shape != shape:
-        raise DdfhoError(f"{name} has shape {a.shape}, expected {shape}")
-    if not np.isfinite(a).all():
-        raise DdfhoError(f"{name} contains NaN or infinite values; pass finite numbers")
-    return a
-
 
 def _polar(m3: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Nearest rotation (3, 3) to ``m3`` and its singular values (3,) (the scale)."""
@@ -202,7 +190,7 @@ def _rest_frames(rest_matrices) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     _require_bones(rest_matrices, "rest matrices")
     out = {}
     for name in MANO_BONE_NAMES:
-        m = _array(rest_matrices[name], f"rest matrix of {name}", (4, 4))
+        m = finite_array(rest_matrices[name], f"rest matrix of {name}", (4, 4))
         out[name] = (_polar(m[:3, :3])[0], m[:3, 3])
     return out
 
@@ -215,8 +203,8 @@ def _template(template_joints, root_joint) -> tuple[np.ndarray, np.ndarray]:
         t = np.asarray(template_joints, dtype=np.float64)
         if t.ndim != 2 or t.shape[0] not in (16, 21) or t.shape[1] != 3:
             raise DdfhoError(f"template_joints has shape {t.shape}, expected (16, 3) or (21, 3)")
-        joints = _array(t[: skeleton.NUM_JOINTS], "template_joints", (16, 3))
-    j0 = joints[0] if root_joint is None else _array(root_joint, "root_joint", (3,))
+        joints = finite_array(t[: skeleton.NUM_JOINTS], "template_joints", (16, 3))
+    j0 = joints[0] if root_joint is None else finite_array(root_joint, "root_joint", (3,))
     return joints, j0
 
 
@@ -243,7 +231,7 @@ def _hand_to_armature(frames, template16: np.ndarray) -> tuple[np.ndarray, np.nd
 
 def _armature_to_camera(armature_world, camera_world) -> tuple[np.ndarray, np.ndarray]:
     """Rigid map (R_a, t_a) armature space -> OpenCV camera frame."""
-    m = _array(armature_world, "armature matrix_world", (4, 4))
+    m = finite_array(armature_world, "armature matrix_world", (4, 4))
     rot, scale = _polar(m[:3, :3])
     if np.linalg.det(m[:3, :3]) <= 0 or np.abs(scale - 1.0).max() > _SCALE_TOLERANCE:
         raise DdfhoError(f"the hand armature's object scale is {np.round(scale, 4).tolist()}, not 1; "
@@ -254,7 +242,7 @@ def _armature_to_camera(armature_world, camera_world) -> tuple[np.ndarray, np.nd
 
 def _pose_vector(x, name: str, dim: int) -> np.ndarray:
     a = np.asarray(x, dtype=np.float64).reshape(-1) if x is not None else np.zeros(dim)
-    return _array(a, name, (dim,))
+    return finite_array(a, name, (dim,))
 
 
 # ---------------------------------------------------------------- the conversion
@@ -291,9 +279,9 @@ def pose_from_armature(rest_matrices, local_rotations, root_location, armature_w
     rb0, h0 = frames[ROOT_BONE]
     if root_matrix is None:
         q0 = quaternion_to_matrix(local_rotations[ROOT_BONE])
-        p0_rot, p0_head = rb0 @ q0, h0 + rb0 @ _array(root_location, "root_location", (3,))
+        p0_rot, p0_head = rb0 @ q0, h0 + rb0 @ finite_array(root_location, "root_location", (3,))
     else:
-        m = _array(root_matrix, "root_matrix", (4, 4))
+        m = finite_array(root_matrix, "root_matrix", (4, 4))
         p0_rot, p0_head = _polar(m[:3, :3])[0], m[:3, 3]
     global_rot = r_a @ p0_rot @ rb0.T @ r_s
     pose = np.zeros((skeleton.NUM_JOINTS - 1, 3))
