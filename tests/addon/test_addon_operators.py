@@ -254,3 +254,10 @@ def test_bad_input_reports_and_leaves_the_scene_unchanged(posed_scene, tmp_path,
     assert message in text, text
     assert text.count("\n") <= 2  # one line (Blender prefixes "Error: ")
     assert snapshot() == before
+
+
+def test_check_worker_button(addon, tmp_path):
+    assert bpy.ops.ddfho.check_worker() == {"FINISHED"}  # the test venv has ddfho and torch
+    _python_without_torch(tmp_path)
+    with pytest.raises(RuntimeError, match="bare/bin/python"):
+        bpy.ops.ddfho.check_worker()

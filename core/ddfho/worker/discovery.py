@@ -100,7 +100,7 @@ def find_worker_python() -> str | None:
     return _script_python(script) if script else None
 
 
-_checked: set[tuple[str, int]] = set()  # (real path, mtime) of interpreters that passed
+_checked: set[tuple[str, int]] = set()  # (absolute path, mtime) of interpreters that passed
 
 
 def check_worker_python(python: str | None, timeout: float = 60) -> str | None:
@@ -111,7 +111,9 @@ def check_worker_python(python: str | None, timeout: float = 60) -> str | None:
     if not python:
         return f"no worker Python is set; {FIX}"
     try:
-        key = (os.path.realpath(python), os.stat(python).st_mtime_ns)
+        # Not the real path: a venv's python is a symlink to the base interpreter, and the
+        # venv (pyvenv.cfg beside the link) is what decides whether torch imports.
+        key = (os.path.abspath(python), os.stat(python).st_mtime_ns)
     except OSError:
         return f"worker Python {python} does not exist; {FIX}"
     if key in _checked:
