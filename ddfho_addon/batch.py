@@ -272,7 +272,7 @@ def _load_as_package():
     """Import this folder as the package ``ddfho_addon`` when run as a plain script
     (``blender -P ddfho_addon/batch.py``), without touching sys.path."""
     folder = Path(__file__).resolve().parent
-    name = folder.name
+    name = "ddfho_addon"  # not the folder's name: an installed extension's folder is "ddfho", the library's name
     if name not in sys.modules:
         spec = importlib.util.spec_from_file_location(name, folder / "__init__.py",
                                                       submodule_search_locations=[str(folder)])

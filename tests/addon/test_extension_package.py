@@ -241,3 +241,14 @@ def test_installed_extension_reconstructs_through_the_worker(extension_zip, tmp_
     assert report["steps"] == [["FINISHED"]] * 3, output
     assert report["vertices"] > 100 and report["collection"] == ["DDF-HO"], output
     assert Path(report["ddfho"]).is_relative_to(user / "extensions" / ".local"), report["ddfho"]
+    # The installed copy of the batch script runs headless too (`blender -b -P <extension>/batch.py`);
+    # its folder is named "ddfho" like the library, which must not shadow it.
+    installed_batch = user / "extensions" / "user_default" / "ddfho" / "batch.py"
+    item = {"image": str(photo), "hand": {"pose": [0.0] * 45, "transl": [0.0, 0.0, 0.5]},
+            "camera": {"K": [[200.0, 0, 79.5], [0, 200.0, 59.5], [0, 0, 1]]}}
+    (tmp_path / "one.jsonl").write_text(json.dumps(item) + "\n")
+    proc = run_python([str(installed_batch), "--", "--manifest", str(tmp_path / "one.jsonl"), "--out",
+                       str(tmp_path / "out"), "--python", sys.executable, "--checkpoint", str(checkpoint),
+                       "--quality", "draft"], env=env, cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert (tmp_path / "out" / "photo.ply").is_file() and (tmp_path / "out" / "results.blend").is_file()
