@@ -1,5 +1,6 @@
 # A smaller DDF-HO that trains meaningfully on 2 CPU cores in an hour or two
-# (ResNet18, 128x128 crops, 4K rays per object). 11.95M parameters at width 256.
+# (ResNet18, 4 pyramid levels, 128x128 crops, 4K rays per object): 3.48M parameters
+# (the SDF baseline with model.kind: sdf, 3.38M).
 name: cpu
 model:
   kind: ddf

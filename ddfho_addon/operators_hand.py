@@ -1,7 +1,6 @@
 """``ddfho.add_hand`` (a MANO-style right-hand rig with the open hand's skin) and
 ``ddfho.hand_preset`` (apply a finger pose preset to the selected hand)."""
 
-from __future__ import annotations
 
 import bpy
 import numpy as np

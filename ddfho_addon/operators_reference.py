@@ -1,7 +1,6 @@
 """``ddfho.set_reference``: show the photo behind the camera view and match the camera
 to it, so the hand can be posed over the image."""
 
-from __future__ import annotations
 
 import math
 import os

@@ -5,7 +5,6 @@ Empty fields mean "automatic": the worker interpreter is found by
 ``make setup`` built and registered) and the checkpoint is the bundled default model.
 """
 
-from __future__ import annotations
 
 from dataclasses import dataclass
 

@@ -1,7 +1,6 @@
 """Per-scene inputs of the DDF-HO panel (``scene.ddfho``) and the run's live status
 (``window_manager.ddfho_status``, which is not saved with the file)."""
 
-from __future__ import annotations
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, PointerProperty, StringProperty

@@ -140,6 +140,18 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 def _cmd_reconstruct(args: argparse.Namespace) -> int:
     from ddfho.recon.photo import reconstruct_photo
 
+    if args.example:
+        from ddfho.examples import example
+
+        if args.image or args.hand or args.camera:
+            raise DdfhoError("--example gives the image, hand and camera; drop --image, --hand and --camera")
+        ex = example(args.example)
+        args.image, args.hand, args.camera = ex.image, ex.hand, ex.camera
+        print(f"example {ex.name}: {ex.info.get('category', '?')} (true object: {ex.ground_truth})")
+    else:
+        missing = [f"--{k}" for k in ("image", "hand", "camera") if not getattr(args, k)]
+        if missing:
+            raise DdfhoError(f"missing {', '.join(missing)}: give an image, a hand pose and a camera, or --example NAME")
     path = reconstruct_photo(args.image, args.hand, args.camera, args.checkpoint, args.output, frame=args.frame,
                              quality=args.quality, device=args.device, mano=args.mano, progress=not args.quiet)
     print(f"wrote {path}")
@@ -231,9 +243,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=_cmd_evaluate)
 
     rc = sub.add_parser("reconstruct", help="reconstruct the held object from an image, a hand pose and a camera")
-    rc.add_argument("--image", required=True)
-    rc.add_argument("--hand", required=True, metavar="H.json", help="hand pose (docs/conventions.md)")
-    rc.add_argument("--camera", required=True, metavar="C.json", help='{"K": 3x3} or fx, fy, cx, cy')
+    rc.add_argument("--image")
+    rc.add_argument("--hand", metavar="H.json", help="hand pose (docs/conventions.md)")
+    rc.add_argument("--camera", metavar="C.json", help='{"K": 3x3} or fx, fy, cx, cy')
+    rc.add_argument("--example", metavar="NAME", help="a shipped sample input (or an example folder) instead of "
+                                                      "--image/--hand/--camera")
     rc.add_argument("--checkpoint", metavar="CK", help="trained model (default: the installed default model)")
     rc.add_argument("-o", "--output", required=True, help="out.glb | .obj | .ply")
     rc.add_argument("--frame", default="camera", choices=("camera", "hand"), help="frame of the written mesh")

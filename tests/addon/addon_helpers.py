@@ -3,10 +3,11 @@ a reference photo with its camera and hand, made with the real library."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
+
+from tests.fixed_models import fixed_checkpoint
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -30,24 +31,8 @@ def snapshot():
 
 
 def fixed_shape_checkpoint(path: Path) -> Path:
-    """A test-config DDF-HO whose every query ray is a sure hit at depth 0.5 (normalised
-    units): it turns any input into a closed blob inside the hand's domain ball, so the
-    tests can check where results land without a trained model."""
-    import torch
-    from ddfho.checkpoint import save_checkpoint
-    from ddfho.config import load_config
-    from ddfho.model.factory import build_model
-
-    cfg = load_config(ROOT / "configs" / "test.yaml")
-    torch.manual_seed(0)
-    model = build_model(cfg.model)
-    with torch.no_grad():
-        model.vis_head.weight.zero_()
-        model.vis_head.bias.fill_(8.0)
-        lin = model.dist_head[0]
-        lin.weight.zero_()
-        lin.bias.fill_(math.log(math.expm1(0.5)))  # softplus^-1(0.5)
-    return save_checkpoint(path, model=model, cfg=cfg, step=0, epoch=0)
+    """Every query ray a sure hit at depth 0.5: a closed blob inside the hand's domain."""
+    return fixed_checkpoint(path, depth=0.5)
 
 
 def write_photo(path: Path, width: int = 160, height: int = 120) -> Path:

@@ -5,7 +5,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 bpy = pytest.importorskip("bpy")
 from mathutils import Matrix  # noqa: E402

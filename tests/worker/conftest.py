@@ -7,28 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
+
+from tests.fixed_models import fixed_checkpoint
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _checkpoint(path: Path, vis_bias: float) -> Path:
-    """An untrained test-config model whose heads say "hit at distance ~0.85" for
-    every ray (vis_bias > 0) or "no hit" for every ray (vis_bias < 0): the worker's
-    whole path runs on it in seconds and yields a surface (or none) for sure."""
-    from ddfho.checkpoint import save_checkpoint
-    from ddfho.config import load_config
-    from ddfho.model.factory import build_model
-
-    cfg = load_config(ROOT / "configs" / "test.yaml")
-    torch.manual_seed(0)
-    model = build_model(cfg)
-    with torch.no_grad():
-        model.vis_head.weight.zero_()
-        model.vis_head.bias.fill_(vis_bias)
-        model.dist_head[0].weight.zero_()
-        model.dist_head[0].bias.fill_(0.3)
-    return save_checkpoint(path, model=model, cfg=cfg, step=0, epoch=0)
 
 
 @pytest.fixture(scope="session")
@@ -36,7 +18,7 @@ def checkpoints(tmp_path_factory):
     root = tmp_path_factory.mktemp("checkpoints")
     corrupt = root / "corrupt.pt"
     corrupt.write_bytes(b"\x00 not a checkpoint")
-    return {"good": _checkpoint(root / "good.pt", 6.0), "empty": _checkpoint(root / "empty.pt", -6.0),
+    return {"good": fixed_checkpoint(root / "good.pt", depth=0.85), "empty": fixed_checkpoint(root / "empty.pt", hit=False),
             "corrupt": corrupt, "missing": root / "missing.pt"}
 
 
