@@ -103,7 +103,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from ddfho.config import load_config
     from ddfho.train import train
 
-    cfg = load_config(args.config)
+    cfg = load_config(args.config, args.set)
     if args.max_steps is not None:
         cfg.train.max_steps = args.max_steps
     hand = None
@@ -223,6 +223,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1 ...")
     tr.add_argument("--data-kind", default="auto", choices=("auto", "synthetic", "obman", "ho3d", "mow"))
     tr.add_argument("--max-steps", type=int, help="stop after this many steps (overrides the config)")
+    tr.add_argument("--set", action="append", default=[], metavar="SECTION.OPTION=VALUE",
+                    help="override a config value, e.g. --set model.kind=sdf (the SDF baseline) or --set model.rfa=false")
     tr.add_argument("--mano", metavar="PKL", help="MANO_RIGHT.pkl for datasets with MANO poses")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=_cmd_train)

@@ -117,14 +117,38 @@ class Config:
             raise DdfhoError(f"{source}: data.image_size must be a multiple of 32 (ResNet strides)")
 
 
-def load_config(path: str | Path) -> Config:
+def _override_value(text: str):
+    """A command-line value as YAML, with "1e-4" read as a number (YAML 1.1 wants "1.0e-4")."""
+    import yaml
+
+    value = yaml.safe_load(text)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            pass
+    return value
+
+
+def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """The config in a YAML file, with ``overrides`` such as ``"model.kind=sdf"`` or
+    ``"train.lr=1e-4"`` applied on top (values are parsed as YAML)."""
     import yaml
 
     path = Path(path)
     if not path.is_file():
         raise DdfhoError(f"config file not found: {path}; see configs/ for examples")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
         raise DdfhoError(f"{path} is not valid YAML ({exc})") from None
-    return Config.from_dict(data or {}, source=str(path))
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        section, dot, name = key.strip().partition(".")
+        if not (sep and dot and section and name):
+            raise DdfhoError(f"override '{item}' must look like section.option=value (e.g. model.kind=sdf)")
+        if not isinstance(data.get(section, {}), dict):
+            raise DdfhoError(f"{path}: section '{section}' is not a mapping")
+        data.setdefault(section, {})[name] = _override_value(value)
+    source = str(path) + (f" with {', '.join(overrides)}" if overrides else "")
+    return Config.from_dict(data, source=source)

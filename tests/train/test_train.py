@@ -136,3 +136,15 @@ def test_ddp_two_gloo_processes_run_steps(train_data, tmp_path):
                          capture_output=True, text=True, timeout=300, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     assert read_checkpoint(tmp_path / "ddp" / "checkpoints" / "last.pt")["step"] == 2
+
+
+def test_config_overrides_from_the_command_line():
+    from ddfho.config import load_config
+
+    cpu = Path(__file__).resolve().parents[2] / "configs" / "cpu.yaml"
+    cfg = load_config(cpu, ["model.kind=sdf", "train.lr=1e-4", "model.rfa=false"])
+    assert (cfg.model.kind, cfg.train.lr, cfg.model.rfa) == ("sdf", 1e-4, False)
+    with pytest.raises(DdfhoError, match="section.option=value"):
+        load_config(cpu, ["kind=sdf"])
+    with pytest.raises(DdfhoError, match="unknown model options \\['foo'\\]"):
+        load_config(cpu, ["model.foo=1"])
