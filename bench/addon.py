@@ -22,11 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # ddfho_addon/ sits at the top of the checkout
+
 
 def one_run(checkpoint: str, quality: str, photo: Path) -> dict:
-    import addon_utils
-    import bpy
+    import bpy  # before addon_utils, which lives in Blender's own modules
 
+    import addon_utils
     from ddfho_addon.operators_reconstruct import finish_job, prepare_job, update_status
 
     bpy.ops.wm.read_factory_settings(use_empty=True)

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the add-on package ddfho_addon/ sits at the top of the checkout
 DDFHO = [sys.executable, "-m", "ddfho.cli"]
 
 
@@ -49,9 +50,9 @@ def _step(ck: Path) -> int:
 
 def build_scene(photo: Path, meta: dict, checkpoint: Path, quality: str, work: Path):
     """The artist's steps through the add-on's operators; returns the result object."""
-    import addon_utils
-    import bpy
+    import bpy  # before addon_utils, which lives in Blender's own modules
 
+    import addon_utils
     from ddfho_addon import armature
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
