@@ -115,3 +115,20 @@ def load_model(path: str | Path, map_location="cpu") -> tuple[torch.nn.Module, C
     load_weights(model, data, path)
     model.eval()
     return model, cfg
+
+
+def export_model(src: str | Path, dst: str | Path, half: bool = True, info: dict | None = None) -> Path:
+    """Write a checkpoint's model alone, for shipping: no optimiser or RNG state,
+    floating-point weights in float16 when ``half`` (about half the size; they are
+    cast back to float32 on load), and ``info`` (how it was trained) kept in
+    ``extra["exported"]`` together with the step, epoch and source file.  Atomic."""
+    data = read_checkpoint(src)
+    weights = {k: (v.half() if half and v.is_floating_point() else v) for k, v in data["model"].items()}
+    exported = {"source": str(src), "step": int(data["step"]), "epoch": int(data["epoch"]),
+                "dtype": "float16" if half else "float32", **(info or {})}
+    payload = {key: data[key] for key in ("format", "version", "ddfho_version", "config", "step", "epoch")}
+    payload.update(model=weights, extra={**data.get("extra", {}), "exported": exported})
+    dst = Path(dst)
+    with atomic_path(dst) as tmp:
+        torch.save(payload, tmp)
+    return dst

@@ -158,6 +158,31 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_record(checkpoint: Path) -> dict:
+    """What a run folder (RUN/checkpoints/X.pt) says about its training: wall seconds."""
+    import csv
+
+    metrics = checkpoint.resolve().parent.parent / "metrics.csv"
+    if not metrics.is_file():
+        return {}
+    rows = [r for r in csv.DictReader(metrics.open()) if r.get("split") == "train"]
+    return {"train_seconds": round(float(rows[-1]["seconds"]), 1)} if rows else {}
+
+
+def _cmd_model_export(args: argparse.Namespace) -> int:
+    from ddfho.checkpoint import export_model
+
+    info = _run_record(Path(args.checkpoint))
+    for item in args.info:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise DdfhoError(f"--info '{item}' must look like key=value")
+        info[key] = value
+    path = export_model(args.checkpoint, args.output, half=not args.fp32, info=info)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    return 0
+
+
 def _cmd_worker(args: argparse.Namespace) -> int:
     from ddfho.worker.server import run
 
@@ -173,6 +198,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"ddfho {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    mdl = sub.add_parser("model", help="trained models: export a checkpoint for shipping")
+    mdl_sub = mdl.add_subparsers(dest="model_command", metavar="ACTION", required=True)
+    mex = mdl_sub.add_parser("export", help="the model alone (no optimiser state), float16 by default")
+    mex.add_argument("--checkpoint", required=True)
+    mex.add_argument("-o", "--output", required=True)
+    mex.add_argument("--fp32", action="store_true", help="keep float32 weights")
+    mex.add_argument("--info", action="append", default=[], metavar="KEY=VALUE",
+                     help='how it was trained, e.g. --info command="ddfho train ..." (repeatable)')
+    mex.set_defaults(func=_cmd_model_export)
 
     hand = sub.add_parser("hand", help="the hand model: export posed hand meshes")
     hand_sub = hand.add_subparsers(dest="hand_command", metavar="ACTION", required=True)

@@ -148,3 +148,22 @@ def test_config_overrides_from_the_command_line():
         load_config(cpu, ["kind=sdf"])
     with pytest.raises(DdfhoError, match="unknown model options \\['foo'\\]"):
         load_config(cpu, ["model.foo=1"])
+
+
+def test_model_export_ships_half_precision_weights(tmp_path, capsys):
+    from tests.fixed_models import fixed_checkpoint
+
+    src = fixed_checkpoint(tmp_path / "full.pt")
+    out = tmp_path / "shipped.pt"
+    assert main(["model", "export", "--checkpoint", str(src), "-o", str(out), "--info", "command=ddfho train x"]) == 0
+    data = read_checkpoint(out)
+    assert "optimizer" not in data and "rng" not in data
+    assert data["extra"]["exported"]["command"] == "ddfho train x" and data["extra"]["exported"]["dtype"] == "float16"
+    assert all(v.dtype == torch.float16 for v in data["model"].values() if v.is_floating_point())
+    full, _ = load_model(src)
+    shipped, _ = load_model(out)  # back to float32, equal to the originals rounded to float16
+    for (name, a), (_, b) in zip(full.state_dict().items(), shipped.state_dict().items()):
+        assert b.dtype == a.dtype, name
+        if a.is_floating_point():
+            torch.testing.assert_close(b, a.half().float(), rtol=0, atol=0)
+    assert main(["model", "export", "--checkpoint", str(src), "-o", str(out), "--info", "novalue"]) == 2
