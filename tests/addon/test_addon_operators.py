@@ -261,3 +261,55 @@ def test_check_worker_button(addon, tmp_path):
     _python_without_torch(tmp_path)
     with pytest.raises(RuntimeError, match="bare/bin/python"):
         bpy.ops.ddfho.check_worker()
+
+
+class _RecordingLayout:
+    """Stands in for UILayout (no window in background mode): checks that every
+    property and operator the panel names exists."""
+
+    def __init__(self, seen):
+        self.seen = seen
+
+    def box(self):
+        return self
+
+    def row(self, **kw):
+        return self
+
+    def label(self, **kw):
+        self.seen.append(("label", kw.get("text")))
+
+    def prop(self, data, name, **kw):
+        assert name in data.bl_rna.properties, name
+        self.seen.append(("prop", name))
+
+    def operator(self, idname, **kw):
+        module, name = idname.split(".")
+        assert name in dir(getattr(bpy.ops, module)), idname
+        self.seen.append(("operator", idname))
+
+    def operator_menu_enum(self, idname, prop, **kw):
+        self.operator(idname)
+
+    def progress(self, factor, type, text):
+        assert 0 <= factor <= 1
+        self.seen.append(("progress", text))
+
+
+def test_panel_draws_its_inputs_and_the_running_state(addon):
+    from ddfho_addon.panel import DDFHO_PT_main
+
+    status = bpy.context.window_manager.ddfho_status
+    for running in (False, True):
+        status.running, status.progress, status.stage = running, 0.4, "querying rays"
+        seen = []
+        panel = type("P", (), {"layout": _RecordingLayout(seen)})()
+        DDFHO_PT_main.draw(panel, bpy.context)
+        kinds = {s[1] for s in seen}
+        assert {"image_source", "image_path", "camera", "armature", "quality", "checkpoint"} <= kinds
+        assert {"ddfho.set_reference", "ddfho.add_hand", "ddfho.hand_preset"} <= kinds
+        if running:
+            assert "ddfho.cancel" in kinds and ("progress", "querying rays 40%") in seen
+        else:
+            assert "ddfho.reconstruct" in kinds
+    status.running = False
