@@ -11,6 +11,8 @@ points sampled on the extracted mesh ("mesh").  Writes ``report.json``,
 from __future__ import annotations
 
 import csv
+import json
+import os
 import time
 from pathlib import Path
 
@@ -38,13 +40,19 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
     if n == 0:
         raise DdfhoError(f"{data_dir} has no '{split}' samples to evaluate")
     recon = Reconstructor(model, cfg, quality=quality, device=device)
-    rows = []
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    signature = {"checkpoint": str(Path(checkpoint).resolve()), "checkpoint_bytes": Path(checkpoint).stat().st_size,
+                 "checkpoint_mtime_ns": Path(checkpoint).stat().st_mtime_ns, "data": str(Path(data_dir).resolve()),
+                 "split": split, "quality": quality, "pose_noise": pose_noise, "seed": seed}
+    partial = _Partial(out / PARTIAL_NAME, signature)
+    rows = partial.rows()
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=n, unit="sample", desc=f"evaluate {split}", dynamic_ncols=True)
-    for i in range(n):
+        bar = tqdm(total=n, initial=min(len(rows), n), unit="sample", desc=f"evaluate {split}", dynamic_ncols=True)
+    for i in range(len(rows), n):
         start = time.perf_counter()
         item = dataset.get(i, extras=False)
         gt_v, gt_f, cam_to_hand = dataset.ground_truth(i)
@@ -65,13 +73,13 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
         row.update({f"mesh_{k}": v for k, v in on_mesh.items()})
         row["seconds"] = time.perf_counter() - start
         rows.append(row)
+        partial.append(row)
         if bar is not None:
             bar.update(1)
     if bar is not None:
         bar.close()
+    rows = rows[:n]
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     with atomic_path(out / "samples.csv") as tmp, open(tmp, "w", newline="") as fh:
         w = csv.DictWriter(fh, list(rows[0]))
         w.writeheader()
@@ -85,4 +93,57 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
     title = f"{name} on {Path(data_dir).name}/{split}" + (f", pose noise {pose_noise}" if pose_noise else "")
     paths = write_report(out, results["mesh"], title=title, name=name,
                          methods={f"{name} (DDF points)": results["points"]} if cfg.model.kind == "ddf" else None)
+    partial.remove()
     return {"summary": results, "paths": {k: str(v) for k, v in paths.items()}, "samples": n}
+
+
+#: Per-sample results of an unfinished evaluation, one JSON line each after a header
+#: line with the run's signature; a rerun with the same signature goes on from there.
+PARTIAL_NAME = "samples.partial.jsonl"
+
+
+def _loads(line: str):
+    try:
+        return json.loads(line)
+    except json.JSONDecodeError:
+        return None
+
+
+class _Partial:
+    """Append-only per-sample results (fsync'd line by line), so an interrupted
+    evaluation loses at most the sample it was working on."""
+
+    def __init__(self, path: Path, signature: dict):
+        self.path, self.header = path, {"signature": signature}
+
+    def rows(self) -> list[dict]:
+        """Rows kept from an interrupted run with the same signature (else none); a torn
+        last line (killed mid-write) is dropped from the file."""
+        if not self.path.is_file():
+            return []
+        lines = self.path.read_text().splitlines()
+        if not lines or _loads(lines[0]) != self.header:
+            return []
+        rows = []
+        for line in lines[1:]:
+            row = _loads(line)
+            if not isinstance(row, dict):
+                self._rewrite(rows)
+                break
+            rows.append(row)
+        return rows
+
+    def _rewrite(self, rows: list[dict]) -> None:
+        with atomic_path(self.path) as tmp:
+            tmp.write_text("".join(json.dumps(r) + "\n" for r in [self.header, *rows]))
+
+    def append(self, row: dict) -> None:
+        if not self.path.is_file() or _loads(self.path.open().readline()) != self.header:
+            self._rewrite([])
+        with open(self.path, "a") as fh:
+            fh.write(json.dumps(row) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    def remove(self) -> None:
+        self.path.unlink(missing_ok=True)

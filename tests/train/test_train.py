@@ -167,3 +167,52 @@ def test_model_export_ships_half_precision_weights(tmp_path, capsys):
         if a.is_floating_point():
             torch.testing.assert_close(b, a.half().float(), rtol=0, atol=0)
     assert main(["model", "export", "--checkpoint", str(src), "-o", str(out), "--info", "novalue"]) == 2
+
+
+def test_interrupted_evaluation_resumes_where_it_stopped(train_data, tmp_path, monkeypatch):
+    import csv
+
+    from ddfho.evaluate import PARTIAL_NAME, evaluate
+    from ddfho.recon.reconstruct import Reconstructor
+    from tests.fixed_models import fixed_checkpoint
+
+    ck = fixed_checkpoint(tmp_path / "fixed.pt")
+    whole = evaluate(ck, train_data, tmp_path / "whole", split="train", quality="draft", progress=False)
+    real_call, calls = Reconstructor.__call__, []
+
+    def interrupted(self, item, progress=None):
+        calls.append(int(item["index"]))
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real_call(self, item, progress)
+
+    monkeypatch.setattr(Reconstructor, "__call__", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        evaluate(ck, train_data, tmp_path / "resumed", split="train", quality="draft", progress=False)
+    assert (tmp_path / "resumed" / PARTIAL_NAME).is_file()
+    calls.clear()
+    monkeypatch.setattr(Reconstructor, "__call__", lambda self, item, progress=None: (calls.append(1),
+                                                                                       real_call(self, item))[1])
+    resumed = evaluate(ck, train_data, tmp_path / "resumed", split="train", quality="draft", progress=False)
+    assert len(calls) == whole["samples"] - 2  # only the samples not done before
+    assert resumed["summary"]["mesh"]["overall"] == whole["summary"]["mesh"]["overall"]
+    assert not (tmp_path / "resumed" / PARTIAL_NAME).exists()
+
+    def rows(d):
+        return [{k: v for k, v in r.items() if k != "seconds"} for r in csv.DictReader(open(d / "samples.csv"))]
+
+    assert rows(tmp_path / "resumed") == rows(tmp_path / "whole")
+
+
+def test_evaluation_partial_file_drops_a_torn_line_and_other_runs(tmp_path):
+    from ddfho.evaluate import _Partial
+
+    p = _Partial(tmp_path / "part.jsonl", {"checkpoint": "a"})
+    p.append({"index": 0, "x": float("inf")})
+    p.append({"index": 1})
+    with open(p.path, "a") as fh:
+        fh.write('{"index": 2, "x"')  # killed mid-write
+    assert [r["index"] for r in p.rows()] == [0, 1] and p.rows()[0]["x"] == float("inf")
+    p.append({"index": 2})
+    assert [r["index"] for r in p.rows()] == [0, 1, 2]
+    assert _Partial(p.path, {"checkpoint": "b"}).rows() == []  # another checkpoint starts afresh
