@@ -21,5 +21,6 @@ def resolve_checkpoint(checkpoint: str | Path | None) -> Path:
         return Path(checkpoint)
     found = default_checkpoint()
     if found is None:
-        raise DdfhoError("no checkpoint given and no default model is installed; pass a checkpoint")
+        raise DdfhoError("no checkpoint given and no default model is installed; pass a checkpoint "
+                         "(`ddfho reconstruct --checkpoint CK`, or Checkpoint in the Blender add-on's panel or preferences)")
     return found
