@@ -213,3 +213,11 @@ def test_a_sample_written_twice_keeps_the_first_and_leaves_no_temporary(tiny_dat
         write_sample(root, 0, rgb=s.rgb, segm=s.segm, depth=s.depth, meta={"other": 1}, rays=s.rays)
     assert (root / "samples" / "0000000" / "meta.json").read_text() == before
     assert not list((root / "samples").glob(".*"))
+
+
+def test_samples_sharing_an_object_go_to_one_worker(fast_settings):
+    from ddfho.synth.runner import group_by_object
+
+    s = fast_settings(grasps_per_object=2)
+    assert group_by_object([0, 1, 2, 3, 5, 8], s) == [[0, 1], [2, 3], [5], [8]]
+    assert group_by_object([4, 3], fast_settings(grasps_per_object=1)) == [[4], [3]]

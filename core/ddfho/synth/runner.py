@@ -85,6 +85,19 @@ def _work(index: int) -> tuple[int, str | None]:
         return index, str(exc)
 
 
+def _work_group(indices: list[int]) -> list[tuple[int, str | None]]:
+    return [_work(k) for k in indices]
+
+
+def group_by_object(todo: list[int], settings: SynthSettings) -> list[list[int]]:
+    """``todo`` in runs of samples that share an object, so one worker builds each
+    object (and its SDF) once instead of every worker building it again."""
+    groups: dict[int, list[int]] = {}
+    for k in todo:
+        groups.setdefault(k // settings.grasps_per_object, []).append(k)
+    return list(groups.values())
+
+
 def run_synth(root: Path, settings: SynthSettings, num: int, shard: tuple[int, int] = (0, 1), workers: int = 1,
               device: str = "auto", progress: bool = True) -> SynthReport:
     """Render samples ``0..num-1`` of this shard into ``root`` (resuming)."""
@@ -132,8 +145,9 @@ def run_synth(root: Path, settings: SynthSettings, num: int, shard: tuple[int, i
             threads = max(1, (mp.cpu_count() or 1) // workers)
             with ctx.Pool(workers, initializer=_init_worker,
                           initargs=(str(root), settings.to_dict(), device, threads)) as pool:
-                for index, error in pool.imap_unordered(_work, todo):
-                    record(index, error)
+                for results in pool.imap_unordered(_work_group, group_by_object(todo, settings)):
+                    for index, error in results:
+                        record(index, error)
     finally:
         if bar is not None:
             bar.close()
