@@ -23,7 +23,27 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DDFHO = [str(Path(sys.executable).parent / "ddfho")]
-STAGES = ("data", "train-ddf", "train-sdf", "eval-ddf", "eval-sdf", "eval-noise", "compare", "export")
+STAGES = ("data", "train-ddf", "train-sdf", "eval-ddf", "eval-sdf", "eval-noise", "compare", "export", "examples")
+#: One shipped example per category: the first test-split sample whose object is at
+#: least 80 % visible (a rule, so the examples are not picked by how well they come out).
+EXAMPLE_CATEGORIES = ("bottle", "can", "camera", "knife")
+
+
+def export_examples(data: Path) -> list[str]:
+    from ddfho.data.sample_format import read_json, read_split, sample_name
+    from ddfho.examples import EXAMPLES_DIR, export_example, list_examples
+
+    made = []
+    for category in EXAMPLE_CATEGORIES:
+        if category in list_examples():
+            continue
+        for index in read_split(data, "test"):
+            meta = read_json(data / "samples" / sample_name(index) / "meta.json")
+            if meta["object"]["category"] == category and meta["visible_object_ratio"] >= 0.8:
+                export_example(data, index, category, EXAMPLES_DIR)
+                made.append(f"{category}: sample {index}")
+                break
+    return made
 
 
 def _run(cmd: list[str], log: dict, stage: str) -> None:
@@ -90,6 +110,8 @@ def main(argv=None) -> int:
             _run([*DDFHO, "model", "export", "--checkpoint", str(ddf / "checkpoints" / "last.pt"), "-o",
                   str(ROOT / "core" / "ddfho" / "models" / "default.pt"), "--info", f"command={train_cmd}",
                   "--info", f"data=ddfho synth --num {args.num} --seed 0"], log, "export")
+        if "examples" in stages:
+            log.setdefault("examples", []).extend(export_examples(data))
     finally:
         record.write_text(json.dumps(log, indent=1) + "\n")
     return 0
