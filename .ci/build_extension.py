@@ -51,6 +51,9 @@ LIBRARY_SOURCES = ("pyproject.toml", "README.md", "core")
 PURE_DEPENDENCIES = ("trimesh", "tqdm")
 # Never staged: caches, dot-files, build leftovers.
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.pyo", ".*", "*.egg-info", "build", "tests")
+# Left out of the wheel inside the extension: only the worker (in its own environment,
+# with its own ddfho) loads the default model and the examples; Blender never does.
+WORKER_ONLY = ("core/ddfho/models", "core/ddfho/examples")
 
 
 class BuildError(Exception):
@@ -130,6 +133,12 @@ def build_ddfho_wheel(wheels_dir: Path, scratch: Path) -> Path:
             shutil.copytree(path, src / name, ignore=IGNORE)
         else:
             shutil.copy2(path, src / name)
+    for rel in WORKER_ONLY:
+        data = src / rel
+        if data.is_dir():  # keep the Python modules, drop the data files
+            for f in data.rglob("*"):
+                if f.is_file() and f.suffix != ".py":
+                    f.unlink()
     # Build isolation: pyproject's build requirements, not whatever setuptools this venv has.
     pip_wheel = [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps"]
     what = "building the ddfho wheel (needs the package index or pip's cache)"

@@ -146,6 +146,10 @@ def test_zip_contents(extension_zip, zip_names, zip_manifest):
     (library_wheel,) = [w for w in wheels if Path(w).name.startswith("ddfho-")]
     with zipfile.ZipFile(extension_zip) as zf, zipfile.ZipFile(zf.open(library_wheel)) as whl:
         assert junk(whl.namelist()) == []
+        # the default model and the examples are the worker's, not Blender's
+        assert not [n for n in whl.namelist() if n.startswith(("ddfho/models/", "ddfho/examples/"))
+                    and not n.endswith(".py")]
+        assert "ddfho/hand/data/open_hand_rig.npz" in whl.namelist()  # the rig Add Hand builds
 
 
 def test_manifest_version_is_library_version(zip_manifest):
