@@ -148,7 +148,6 @@ def item_inputs(item: dict, name: str, root: Path, scene, quality: str):
             if key not in item:
                 raise DdfhoError(f"the item needs '{key}' (inline JSON or a file), or 'armature' from the scene")
         hand = _json_value(item["hand"], root, "hand pose", pose_from_dict)
-        hand = {k: v for k, v in hand.items() if v is not None}
         K = _json_value(item["camera"], root, "camera", lambda d, w: camera_from_dict(d, *size, w))
         new_camera = _file_camera(K, size)
         cam = new_camera
@@ -178,19 +177,10 @@ def run_item(context, item, name, root, args, settings, out_dir: Path) -> dict:
     try:
         inputs, camera = item_inputs(item, name, root, context.scene, args.quality)
         export = out_dir / f"{name}.{args.format}"
-        job = job_mod.ReconstructionJob(inputs, settings)
-        job.export_path = str(export)
+        job = job_mod.ReconstructionJob(inputs, settings, export_path=str(export))
         try:
-            last = [-1]
-
-            def show(j, event):
-                pct = int(100 * j.fraction)
-                if event["type"] == "progress" and pct >= last[0] + 10:
-                    last[0] = pct
-                    print(f"  [{name}] {j.stage} {pct}%", flush=True)
-
             job.start()
-            job.wait(on_event=show)
+            job.wait(on_event=job_mod.print_progress(f"  [{name}] "))
             if job.error or job.cancelled:
                 raise RuntimeError(job.error or "cancelled")
             vertices, faces = job.mesh()

@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +23,7 @@ from ddfho.geometry.blender_camera import opencv_from_blender_matrix_world
 from . import armature as hand_rig
 from . import scene_camera
 from .preferences import WorkerSettings
-from .worker_launch import FIX, resolve_python
+from .worker_launch import resolve_python
 
 COLLECTION_NAME = "DDF-HO"
 MATERIAL_NAME = "DDF-HO Object"
@@ -124,14 +123,11 @@ def gather_inputs(context, props=None) -> JobInputs:
 
 
 def _request(inputs: JobInputs, settings: WorkerSettings, output: str, export: str | None = None) -> dict:
-    """The worker request (docs/worker.md); ``export`` also writes a mesh file (camera frame)."""
-    return {
-        "image": inputs.image_path, "K": np.asarray(inputs.K).tolist(), "image_size": list(inputs.image_size),
-        "hand": {k: (np.asarray(v).tolist() if not isinstance(v, str) else v) for k, v in inputs.hand.items()},
-        "checkpoint": settings.checkpoint or None, "quality": inputs.quality, "device": settings.device,
-        "output": output,
-        **({"export": export} if export else {}),
-    }
+    """The worker request (docs/worker.md); ``export`` also writes a mesh file (camera
+    frame).  Numpy values are fine: the protocol encodes them."""
+    return {"image": inputs.image_path, "K": inputs.K, "image_size": list(inputs.image_size), "hand": inputs.hand,
+            "checkpoint": settings.checkpoint or None, "quality": inputs.quality, "device": settings.device,
+            "output": output, "export": export}
 
 
 class ReconstructionJob:
@@ -140,48 +136,38 @@ class ReconstructionJob:
     Poll with :meth:`poll` (returns new events; each event gets an ``arrived`` time,
     ``time.monotonic()`` s); when :attr:`done`, :attr:`error` holds a one-line message
     or :meth:`mesh` returns the result.  :meth:`cancel` stops the worker.
+    ``export_path``: also write the mesh there (any format ``ddfho reconstruct`` writes).
     """
 
-    def __init__(self, inputs: JobInputs, settings: WorkerSettings):
+    def __init__(self, inputs: JobInputs, settings: WorkerSettings, export_path: str | None = None):
         self.inputs = inputs
         self.settings = settings
+        self.export_path = export_path
         self.fraction = 0.0
         self.stage = "starting"
         self.error: str | None = None
         self.cancelled = False
         self.events: list[dict] = []
         self._client = None
-        self._python = ""
-        self._launch_error: str | None = None
-        self._launcher: threading.Thread | None = None
-        self._cancel_requested = False
         self._result: dict | None = None
         self._dir = tempfile.mkdtemp(prefix="ddfho-job-")
         self._closed = False
-        self.export_path: str | None = None  # also write the mesh here (any format `ddfho reconstruct` writes)
         self.invoke_seconds: float | None = None  # how long the operator's invoke took (measured, not asserted)
 
     # ---------------------------------------------------------------- running
     def start(self) -> None:
-        """Find the interpreter and start the worker in a background thread."""
-        self._launcher = threading.Thread(target=self._launch, name="ddfho-launch", daemon=True)
-        self._launcher.start()
-
-    def _launch(self) -> None:
+        """Find the interpreter and start the worker (both quick: no process is waited for).
+        A failure to start ends the job with :attr:`error` set."""
         from ddfho.worker.client import WorkerClient
 
         try:
-            self._python = resolve_python(self.settings.python)
-            request = _request(self.inputs, self.settings, os.path.join(self._dir, "mesh.npz"), self.export_path)
-            client = WorkerClient(self._python, request, stall_timeout_s=self.settings.stall_timeout_s)
-            client.start()
-            self._client = client
-            if self._cancel_requested:
-                client.cancel()
+            python = resolve_python(self.settings.python)
         except DdfhoError as exc:
-            self._launch_error = str(exc)
-        except OSError as exc:
-            self._launch_error = f"cannot start the worker {self._python} ({exc}); {FIX}"
+            self.error = str(exc)
+            self._note({"type": "error", "message": self.error})
+            return
+        request = _request(self.inputs, self.settings, os.path.join(self._dir, "mesh.npz"), self.export_path)
+        self._client = WorkerClient(python, request, stall_timeout_s=self.settings.stall_timeout_s).start()
 
     @property
     def done(self) -> bool:
@@ -189,14 +175,7 @@ class ReconstructionJob:
 
     def poll(self) -> list[dict]:
         """New events since the last call (non-blocking)."""
-        if self.done:
-            return []
-        if self._launcher is not None and self._launcher.is_alive():
-            return []
-        if self._launch_error is not None:
-            self.error = self._launch_error
-            return [self._note({"type": "error", "message": self.error})]
-        if self._client is None:
+        if self.done or self._client is None:
             return []
         new = [self._note(e) for e in self._client.poll()]
         for event in new:
@@ -210,7 +189,7 @@ class ReconstructionJob:
             elif kind == "cancelled":
                 self.cancelled = True
             elif kind == "error":
-                self.error = self._explain(str(event.get("message", "the worker failed")))
+                self.error = str(event.get("message", "the worker failed"))
         return new
 
     def _note(self, event: dict) -> dict:
@@ -218,23 +197,16 @@ class ReconstructionJob:
         self.events.append(event)
         return event
 
-    def _explain(self, message: str) -> str:
-        """Worker failures that mean a wrong interpreter get the fix attached."""
-        started = any(e.get("type") == "started" for e in self.events)
-        if not started and ("No module named" in message or "ModuleNotFoundError" in message):
-            return f"the worker Python {self._python} cannot run ddfho ({message}); {FIX}"
-        return message
-
     def cancel(self) -> None:
         """Ask the worker to stop; :attr:`cancelled` becomes True once it has."""
-        self._cancel_requested = True
         if self._client is not None:
             self._client.cancel()
-        elif self._launcher is None or not self._launcher.is_alive():
+        elif self.error is None:
             self.cancelled = True
 
     def wait(self, poll_s: float = 0.05, on_event=None) -> None:
-        """Block until done (headless use); ``on_event(job, event)`` sees each event."""
+        """Block until done (headless use); ``on_event(job, event)`` sees each event
+        (e.g. :func:`print_progress`)."""
         while not self.done:
             for event in self.poll():
                 if on_event is not None:
@@ -268,6 +240,19 @@ class ReconstructionJob:
         for t in self.inputs.temp_files:
             if os.path.exists(t):
                 os.unlink(t)
+
+
+def print_progress(prefix: str):
+    """An ``on_event`` for :meth:`ReconstructionJob.wait` that prints the stage and
+    percentage at every further 10 % (headless runs)."""
+    shown = [-1]
+
+    def show(job: ReconstructionJob, event: dict) -> None:
+        if event["type"] == "progress" and int(10 * job.fraction) > shown[0]:
+            shown[0] = int(10 * job.fraction)
+            print(f"{prefix}{job.stage} {job.fraction:.0%}", flush=True)
+
+    return show
 
 
 def _material():

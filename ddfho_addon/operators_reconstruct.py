@@ -16,7 +16,7 @@ import time
 import bpy
 from ddfho.errors import DdfhoError
 
-from .job import ReconstructionJob, gather_inputs, insert_result
+from .job import ReconstructionJob, gather_inputs, insert_result, print_progress
 from .preferences import worker_settings
 
 #: The running job (one at a time); module-level so the Cancel button can reach it.
@@ -127,14 +127,7 @@ class DDFHO_OT_reconstruct(bpy.types.Operator):
         job = self._start(context)
         if job is None:
             return {"CANCELLED"}
-        shown = [-1]
-
-        def show(j, event):
-            if event["type"] == "progress" and int(10 * j.fraction) > shown[0]:
-                shown[0] = int(10 * j.fraction)
-                print(f"DDF-HO: {j.stage} {j.fraction:.0%}", flush=True)
-
-        job.wait(on_event=show)
+        job.wait(on_event=print_progress("DDF-HO: "))
         return self._end(context, job)
 
     def invoke(self, context, event):

@@ -10,6 +10,7 @@ import numpy as np
 from bpy.props import FloatProperty, StringProperty
 from ddfho.errors import DdfhoError
 from ddfho.geometry.blender_camera import blender_from_intrinsics
+from ddfho.recon.inputs import read_camera
 
 from .job import read_image_size
 from .scene_camera import find_camera
@@ -29,12 +30,6 @@ def _reference_image(props, filepath: str):
         path = bpy.path.abspath(props.image_path) if props.image_path else ""
     size = read_image_size(path)  # checks before any data-block is made
     return bpy.data.images.load(path, check_existing=True), size
-
-
-def _read_K(path: str, size: tuple[int, int]) -> np.ndarray:
-    from ddfho.recon.inputs import read_camera
-
-    return read_camera(path, *size)
 
 
 def _new_camera(context):
@@ -70,7 +65,7 @@ class DDFHO_OT_set_reference(bpy.types.Operator):
             img, size = _reference_image(props, self.filepath)
             K = None
             if self.camera_file:
-                K = _read_K(bpy.path.abspath(self.camera_file), size)
+                K = read_camera(bpy.path.abspath(self.camera_file), *size)
             elif self.focal_px > 0:
                 K = np.array([[self.focal_px, 0, size[0] / 2 - 0.5], [0, self.focal_px, size[1] / 2 - 0.5], [0, 0, 1]])
             settings = blender_from_intrinsics(K, *size) if K is not None else None

@@ -5,10 +5,7 @@ from __future__ import annotations
 import os
 
 from ddfho.errors import DdfhoError
-from ddfho.worker.client import find_worker_python
-
-FIX = ("set Preferences > Add-ons > DDF-HO > Worker Python to a Python with ddfho and torch "
-       "(the .venv/bin/python that `make setup` built)")
+from ddfho.worker.discovery import FIX, find_worker_python
 
 
 def resolve_python(configured: str) -> str:

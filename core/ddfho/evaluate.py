@@ -115,6 +115,7 @@ class _Partial:
 
     def __init__(self, path: Path, signature: dict):
         self.path, self.header = path, {"signature": signature}
+        self._ready = False  # the file starts with our header
 
     def rows(self) -> list[dict]:
         """Rows kept from an interrupted run with the same signature (else none); a torn
@@ -131,14 +132,16 @@ class _Partial:
                 self._rewrite(rows)
                 break
             rows.append(row)
+        self._ready = True
         return rows
 
     def _rewrite(self, rows: list[dict]) -> None:
         with atomic_path(self.path) as tmp:
             tmp.write_text("".join(json.dumps(r) + "\n" for r in [self.header, *rows]))
+        self._ready = True
 
     def append(self, row: dict) -> None:
-        if not self.path.is_file() or _loads(self.path.open().readline()) != self.header:
+        if not self._ready:  # no rows were kept: start the file afresh
             self._rewrite([])
         with open(self.path, "a") as fh:
             fh.write(json.dumps(row) + "\n")

@@ -1,7 +1,8 @@
 """Model inputs from what a user has: an image, a hand pose and a camera (JSON files).
 
-Hand JSON: see :mod:`ddfho.hand.pose_file`. Hand JSON (docs/conventions.md): ``{"pose": [45], "global_orient": [3], "transl": [3],
-"betas": [...] (MANO only), "side": "right" | "left"}`` in the OpenCV camera frame.
+Hand JSON (:mod:`ddfho.hand.pose_file`, docs/conventions.md): ``{"pose": [45],
+"global_orient": [3], "transl": [3], "betas": [...] (MANO only), "side": "right" |
+"left"}`` in the OpenCV camera frame.
 Camera JSON: ``{"K": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]}`` or
 ``{"fx", "fy", "cx", "cy"}``, optional ``"width"``/``"height"`` of the image it
 belongs to (checked against the image).

@@ -243,4 +243,4 @@ class WorkerClient:
         lines = [ln for ln in self._stderr if ln.strip(" ^~")][-2:]  # not a traceback's caret lines
         tail = f": {' | '.join(lines)}" if lines else " (no output)"
         hint = f"; {FIX}" if any("No module named" in line for line in lines) else ""
-        return f"the worker {how} before a result{tail}{hint}"
+        return f"the worker ({self.python}) {how} before a result{tail}{hint}"
