@@ -14,12 +14,13 @@ import csv
 import json
 import os
 import time
+from contextlib import closing
 from pathlib import Path
 
 import numpy as np
 
 from ddfho.errors import DdfhoError
-from ddfho.io_utils import atomic_path
+from ddfho.io_utils import atomic_path, hold_folder_lock
 
 N_SURFACE = 12000
 
@@ -42,59 +43,60 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
     recon = Reconstructor(model, cfg, quality=quality, device=device)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    signature = {"checkpoint": str(Path(checkpoint).resolve()), "checkpoint_bytes": Path(checkpoint).stat().st_size,
-                 "checkpoint_mtime_ns": Path(checkpoint).stat().st_mtime_ns, "data": str(Path(data_dir).resolve()),
-                 "split": split, "quality": quality, "pose_noise": pose_noise, "seed": seed}
-    partial = _Partial(out / PARTIAL_NAME, signature)
-    rows = partial.rows()
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    with closing(hold_folder_lock(out, "evaluation")):  # one evaluation per report folder
+        signature = {"checkpoint": str(Path(checkpoint).resolve()), "checkpoint_bytes": Path(checkpoint).stat().st_size,
+                     "checkpoint_mtime_ns": Path(checkpoint).stat().st_mtime_ns, "data": str(Path(data_dir).resolve()),
+                     "split": split, "quality": quality, "pose_noise": pose_noise, "seed": seed}
+        partial = _Partial(out / PARTIAL_NAME, signature)
+        rows = partial.rows()
+        bar = None
+        if progress:
+            from tqdm import tqdm
 
-        bar = tqdm(total=n, initial=min(len(rows), n), unit="sample", desc=f"evaluate {split}", dynamic_ncols=True)
-    for i in range(len(rows), n):
-        start = time.perf_counter()
-        item = dataset.get(i, extras=False)
-        gt_v, gt_f, cam_to_hand = dataset.ground_truth(i)
-        gt = sample_surface(gt_v, gt_f, n=N_SURFACE, seed=i)
-        row = {"index": int(item["index"]), "category": dataset.category_name(i)}
-        try:
-            r = recon(item)
-            # through the camera frame into the true hand frame (equal to r.*_hand without pose noise)
-            pts = r.points_camera @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
-            mesh_v = r.vertices_camera @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
-            if len(pts) > N_SURFACE:
-                pts = pts[np.random.default_rng(i).choice(len(pts), N_SURFACE, replace=False)]
-            on_points = evaluate_points(pts, gt)
-            on_mesh = evaluate_points(sample_surface(mesh_v, r.faces, n=N_SURFACE, seed=i), gt)
-        except DdfhoError:  # no object found: scores of an empty prediction
-            on_points = on_mesh = evaluate_points(np.zeros((0, 3)), gt)
-        row.update({f"points_{k}": v for k, v in on_points.items()})
-        row.update({f"mesh_{k}": v for k, v in on_mesh.items()})
-        row["seconds"] = time.perf_counter() - start
-        rows.append(row)
-        partial.append(row)
+            bar = tqdm(total=n, initial=min(len(rows), n), unit="sample", desc=f"evaluate {split}", dynamic_ncols=True)
+        for i in range(len(rows), n):
+            start = time.perf_counter()
+            item = dataset.get(i, extras=False)
+            gt_v, gt_f, cam_to_hand = dataset.ground_truth(i)
+            gt = sample_surface(gt_v, gt_f, n=N_SURFACE, seed=i)
+            row = {"index": int(item["index"]), "category": dataset.category_name(i)}
+            try:
+                r = recon(item)
+                # through the camera frame into the true hand frame (equal to r.*_hand without pose noise)
+                pts = r.points_camera @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
+                mesh_v = r.vertices_camera @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
+                if len(pts) > N_SURFACE:
+                    pts = pts[np.random.default_rng(i).choice(len(pts), N_SURFACE, replace=False)]
+                on_points = evaluate_points(pts, gt)
+                on_mesh = evaluate_points(sample_surface(mesh_v, r.faces, n=N_SURFACE, seed=i), gt)
+            except DdfhoError:  # no object found: scores of an empty prediction
+                on_points = on_mesh = evaluate_points(np.zeros((0, 3)), gt)
+            row.update({f"points_{k}": v for k, v in on_points.items()})
+            row.update({f"mesh_{k}": v for k, v in on_mesh.items()})
+            row["seconds"] = time.perf_counter() - start
+            rows.append(row)
+            partial.append(row)
+            if bar is not None:
+                bar.update(1)
         if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
-    rows = rows[:n]
+            bar.close()
+        rows = rows[:n]
 
-    with atomic_path(out / "samples.csv") as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    name = "DDF-HO" if cfg.model.kind == "ddf" else "SDF baseline"
-    results = {}
-    for source in ("mesh", "points"):
-        per = [{"category": r["category"], **{k[len(source) + 1:]: v for k, v in r.items() if k.startswith(source + "_")}}
-               for r in rows]
-        results[source] = summarise(per)
-    title = f"{name} on {Path(data_dir).name}/{split}" + (f", pose noise {pose_noise}" if pose_noise else "")
-    paths = write_report(out, results["mesh"], title=title, name=name,
-                         methods={f"{name} (DDF points)": results["points"]} if cfg.model.kind == "ddf" else None)
-    partial.remove()
-    return {"summary": results, "paths": {k: str(v) for k, v in paths.items()}, "samples": n}
+        with atomic_path(out / "samples.csv") as tmp, open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+        name = "DDF-HO" if cfg.model.kind == "ddf" else "SDF baseline"
+        results = {}
+        for source in ("mesh", "points"):
+            per = [{"category": r["category"], **{k[len(source) + 1:]: v for k, v in r.items() if k.startswith(source + "_")}}
+                   for r in rows]
+            results[source] = summarise(per)
+        title = f"{name} on {Path(data_dir).name}/{split}" + (f", pose noise {pose_noise}" if pose_noise else "")
+        paths = write_report(out, results["mesh"], title=title, name=name,
+                             methods={f"{name} (DDF points)": results["points"]} if cfg.model.kind == "ddf" else None)
+        partial.remove()
+        return {"summary": results, "paths": {k: str(v) for k, v in paths.items()}, "samples": n}
 
 
 #: Per-sample results of an unfinished evaluation, one JSON line each after a header

@@ -56,3 +56,31 @@ def write_mesh(path: str | os.PathLike, vertices, faces) -> Path:
     with atomic_path(path) as tmp:
         mesh.export(tmp, file_type=fmt)
     return path
+
+
+def hold_folder_lock(folder: str | os.PathLike, job: str):
+    """Lock ``folder`` for this process (``folder/.lock``, an advisory ``flock``) and
+    return the open lock file; the lock lasts until it is closed or the process ends,
+    so a crashed job never leaves a stale lock.  A second job on the same folder gets a
+    one-line error instead of both writing the same files.
+    """
+    import fcntl
+
+    from ddfho.errors import DdfhoError
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    handle = open(folder / ".lock", "a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        holder = handle.read().strip() or "another process"
+        handle.close()
+        raise DdfhoError(f"{folder} is in use by {holder}; wait for that {job} to end or choose another "
+                         "output folder") from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"{job} (pid {os.getpid()})\n")
+    handle.flush()
+    return handle

@@ -28,7 +28,7 @@ from torch.utils.data import DataLoader, Sampler
 from ddfho.checkpoint import config_of, load_weights, read_checkpoint, save_checkpoint, set_rng_state
 from ddfho.config import Config
 from ddfho.errors import DdfhoError
-from ddfho.io_utils import atomic_path
+from ddfho.io_utils import atomic_path, hold_folder_lock
 
 CSV_FIELDS = ("step", "epoch", "split", "loss", "loss_vis", "loss_dist", "loss_sym", "vis_acc", "dist_l1_m",
               "lr", "seconds")
@@ -122,6 +122,14 @@ def _float(x) -> float:
     return float(x.detach()) if isinstance(x, torch.Tensor) else float(x)
 
 
+def _without_budget(cfg: Config) -> dict:
+    """The config less train.max_steps: a resumed run may be given a longer (or shorter)
+    budget, since the learning rate is constant and nothing else depends on it."""
+    d = cfg.to_dict()
+    d["train"] = {k: v for k, v in d["train"].items() if k != "max_steps"}
+    return d
+
+
 # ----------------------------------------------------------------------------- the run
 class Trainer:
     def __init__(self, cfg: Config, data_dir: str | Path, out_dir: str | Path, *, resume: bool = False,
@@ -136,11 +144,25 @@ class Trainer:
         self.progress = progress and self.dist.main
         self.ckpt_dir = self.out / "checkpoints"
         last = self.ckpt_dir / "last.pt"
+        self._lock = hold_folder_lock(self.out, "training run") if self.dist.main else None
+        try:
+            self._setup(cfg, data_dir, last, resume=resume, data_kind=data_kind, hand=hand)
+        except BaseException:
+            self.release()
+            raise
+
+    def release(self) -> None:
+        """Give up the run folder's lock (done by :meth:`run` when it ends)."""
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
+
+    def _setup(self, cfg: Config, data_dir, last: Path, *, resume: bool, data_kind: str, hand) -> None:
         self.resume_data = None
         if resume:
             self.resume_data = read_checkpoint(last)
             stored = config_of(self.resume_data, last)
-            if stored.to_dict() != cfg.to_dict():
+            if _without_budget(stored) != _without_budget(cfg):
                 raise DdfhoError(f"{last} was trained with another config; resume with the same --config "
                                  f"(saved in {self.out / 'config.yaml'})")
         elif last.exists():
@@ -249,6 +271,12 @@ class Trainer:
         return {k: v / count for k, v in sums.items()}
 
     def run(self) -> dict:
+        try:
+            return self._run()
+        finally:
+            self.release()
+
+    def _run(self) -> dict:
         cfg = self.cfg
         if self.dist.main:
             self.ckpt_dir.mkdir(parents=True, exist_ok=True)
@@ -256,8 +284,8 @@ class Trainer:
 
             with atomic_path(self.out / "config.yaml") as tmp:
                 tmp.write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-            if self.resume_data is not None:
-                self._csv_rows_until(self.step)
+            # a fresh run drops the rows of an earlier start that died before its first checkpoint
+            self._csv_rows_until(self.step if self.resume_data is not None else 0)
         bar = None
         if self.progress:
             from tqdm import tqdm

@@ -30,11 +30,7 @@ def test_resume_equals_an_uninterrupted_run(train_data, test_cfg, tmp_path):
     half_cfg = Config.from_dict(test_cfg.to_dict())
     half_cfg.train.max_steps = 2
     train(half_cfg, train_data, tmp_path / "split", progress=False)
-    # continuing needs the same config; only max_steps differs here, so resume with the full config's copy
-    (tmp_path / "split" / "checkpoints" / "last.pt").rename(tmp_path / "split" / "checkpoints" / "half.pt")
-    data = torch.load(tmp_path / "split" / "checkpoints" / "half.pt", weights_only=True)
-    data["config"] = test_cfg.to_dict()
-    torch.save(data, tmp_path / "split" / "checkpoints" / "last.pt")
+    # a resumed run may be given a longer budget (max_steps is the only option allowed to differ)
     resumed = train(test_cfg, train_data, tmp_path / "split", resume=True, progress=False)
     assert resumed["steps"] == 4
     a, b = _weights(tmp_path / "full/checkpoints/last.pt"), _weights(tmp_path / "split/checkpoints/last.pt")
@@ -53,6 +49,17 @@ def test_existing_run_needs_resume_and_the_same_config(train_data, test_cfg, tmp
     other.train.lr = 0.5
     with pytest.raises(DdfhoError, match="another config"):
         train(other, train_data, tmp_path / "run", resume=True, progress=False)
+
+
+def test_a_second_run_into_the_same_folder_is_refused_while_the_first_runs(train_data, test_cfg, tmp_path):
+    from ddfho.train import Trainer
+
+    first = Trainer(test_cfg, train_data, tmp_path / "run", progress=False)  # holds the folder until run() ends
+    with pytest.raises(DdfhoError, match=r"in use by training run \(pid \d+\).*another output folder"):
+        train(test_cfg, train_data, tmp_path / "run", progress=False)
+    assert first.run()["steps"] == 4
+    rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["1", "2", "3", "4"]
 
 
 def test_bad_checkpoints_give_one_line_errors(tmp_path, test_cfg):
