@@ -2,19 +2,22 @@
 the SDF baseline on the same data with the same budget, evaluate both (and DDF-HO
 under hand-pose noise), compare, and export DDF-HO as the shipped default model.
 
-    .venv/bin/python bench/default_model.py [--steps 6000] [--quality draft] [--only STAGE ...]
+    .venv/bin/python bench/default_model.py [--steps 1400] [--quality draft] [--only STAGE ...]
 
 Every stage is a ddfho command that resumes when rerun, so running this again (in a
 later session) goes on where the last run stopped; finished stages are skipped.  The
 commands are printed as they run and recorded in RUNS/recipe.json for
 docs/BENCHMARKS.md.  Stages: data, train-ddf, train-sdf, eval-ddf, eval-sdf,
-eval-noise, compare, export.
+eval-noise, compare, export, examples.  The two trainings run side by side, one torch
+thread each, and so do the two evaluations; a longer --steps resumes both trainings
+(the learning rate is constant).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import subprocess
 import sys
@@ -47,11 +50,26 @@ def export_examples(data: Path) -> list[str]:
 
 
 def _run(cmd: list[str], log: dict, stage: str) -> None:
-    text = " ".join(shlex.quote(c) for c in cmd)
-    print(f"\n[{stage}] {text}", flush=True)
-    t0 = time.monotonic()
-    subprocess.run(cmd, check=True, cwd=ROOT)
-    log.setdefault(stage, []).append({"command": text, "seconds": round(time.monotonic() - t0, 1)})
+    _run_together([(cmd, stage)], log)
+
+
+def _run_together(jobs: list[tuple[list[str], str]], log: dict) -> None:
+    """Run the commands side by side, one torch thread each when there are several (two
+    single-threaded jobs use 2 cores better than one job on two threads), and wait."""
+    env = dict(os.environ, **({"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"} if len(jobs) > 1 else {}))
+    started = []
+    for cmd, stage in jobs:
+        text = " ".join(shlex.quote(c) for c in cmd)
+        print(f"\n[{stage}] {text}", flush=True)
+        started.append((subprocess.Popen(cmd, cwd=ROOT, env=env), text, stage, time.monotonic()))
+    failed = []
+    for proc, text, stage, t0 in started:
+        if proc.wait() != 0:
+            failed.append(stage)
+        log.setdefault(stage, []).append({"command": text, "seconds": round(time.monotonic() - t0, 1),
+                                          "threads": 1 if len(jobs) > 1 else "all", "exit": proc.returncode})
+    if failed:
+        raise SystemExit(f"stage {', '.join(failed)} failed")
 
 
 def _steps_done(run: Path) -> int:
@@ -68,8 +86,10 @@ def main(argv=None) -> int:
     p.add_argument("--data", default="data/synth4k")
     p.add_argument("--num", type=int, default=4400, help="samples (10 %% land in the test split)")
     p.add_argument("--runs", default="runs")
-    p.add_argument("--steps", type=int, default=6000, help="training steps of each method (the same budget)")
+    p.add_argument("--machine", default="2-core CPU VM, no GPU", help="recorded in the exported model")
+    p.add_argument("--steps", type=int, default=1400, help="training steps of each method (the same budget)")
     p.add_argument("--quality", default="draft", help="evaluation quality")
+    p.add_argument("--noise-limit", type=int, default=100, help="test samples of each pose-noise evaluation")
     p.add_argument("--only", nargs="+", choices=STAGES, help="run only these stages")
     args = p.parse_args(argv)
     data, runs = ROOT / args.data, ROOT / args.runs
@@ -83,33 +103,45 @@ def main(argv=None) -> int:
         if "data" in stages:
             _run([*DDFHO, "synth", "--out", str(data), "--num", str(args.num), "--seed", "0", "--workers", "2",
                   "--quiet"], log, "data")
+        trains, evals = [], []
         for kind, extra in methods.items():
             run = runs / f"cpu-{kind}"
             if f"train-{kind}" in stages and _steps_done(run) < args.steps:
-                _run([*DDFHO, "train", "--config", cfg, *extra, "--data", str(data), "--out", str(run),
-                      "--max-steps", str(args.steps), "--quiet", *(["--resume"] if _steps_done(run) else [])],
-                     log, f"train-{kind}")
+                trains.append(([*DDFHO, "train", "--config", cfg, *extra, "--data", str(data), "--out", str(run),
+                                "--max-steps", str(args.steps), "--quiet",
+                                *(["--resume"] if _steps_done(run) else [])], f"train-{kind}"))
             if f"eval-{kind}" in stages and not (run / "eval-test" / "report.json").is_file():
-                _run([*DDFHO, "evaluate", "--checkpoint", str(run / "checkpoints" / "last.pt"), "--data", str(data),
-                      "--split", "test", "--quality", args.quality, "--out", str(run / "eval-test"), "--quiet"],
-                     log, f"eval-{kind}")
+                evals.append(([*DDFHO, "evaluate", "--checkpoint", str(run / "checkpoints" / "last.pt"), "--data",
+                               str(data), "--split", "test", "--quality", args.quality, "--out",
+                               str(run / "eval-test"), "--quiet"], f"eval-{kind}"))
+        if trains:
+            _run_together(trains, log)
+        if evals:
+            _run_together(evals, log)
         ddf = runs / "cpu-ddf"
         if "eval-noise" in stages:
+            noisy = []
             for sigma in ("0.1", "0.5"):
                 out = ddf / f"eval-test-noise{sigma}"
                 if not (out / "report.json").is_file():
-                    _run([*DDFHO, "evaluate", "--checkpoint", str(ddf / "checkpoints" / "last.pt"), "--data",
-                          str(data), "--split", "test", "--quality", args.quality, "--pose-noise", sigma, "--out",
-                          str(out), "--quiet"], log, "eval-noise")
+                    noisy.append(([*DDFHO, "evaluate", "--checkpoint", str(ddf / "checkpoints" / "last.pt"), "--data",
+                                   str(data), "--split", "test", "--quality", args.quality, "--pose-noise", sigma,
+                                   "--limit", str(args.noise_limit), "--out", str(out), "--quiet"], "eval-noise"))
+            if noisy:
+                _run_together(noisy, log)
         if "compare" in stages:
             _run([sys.executable, str(ROOT / "bench" / "compare.py"), "--report", f"DDF-HO={ddf / 'eval-test'}",
                   "--report", f"SDF baseline={runs / 'cpu-sdf' / 'eval-test'}", "-o",
                   str(ROOT / "docs" / "images" / "ddf_vs_sdf.png")], log, "compare")
         if "export" in stages:
-            train_cmd = log.get("train-ddf", [{}])[0].get("command", "")
+            steps = _steps_done(ddf)
             _run([*DDFHO, "model", "export", "--checkpoint", str(ddf / "checkpoints" / "last.pt"), "-o",
-                  str(ROOT / "core" / "ddfho" / "models" / "default.pt"), "--info", f"command={train_cmd}",
-                  "--info", f"data=ddfho synth --num {args.num} --seed 0"], log, "export")
+                  str(ROOT / "core" / "ddfho" / "models" / "default.pt"),
+                  "--info", f"command=ddfho train --config configs/cpu.yaml --data {args.data} --out runs/cpu-ddf "
+                            f"--max-steps {steps}",
+                  "--info", f"data=ddfho synth --out {args.data} --num {args.num} --seed 0",
+                  "--info", f"recipe=bench/default_model.py --steps {steps}",
+                  "--info", f"machine={args.machine}"], log, "export")
         if "examples" in stages:
             log.setdefault("examples", []).extend(export_examples(data))
     finally:

@@ -183,6 +183,23 @@ def _cmd_model_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_model_info(args: argparse.Namespace) -> int:
+    from ddfho.checkpoint import read_checkpoint
+    from ddfho.default_model import resolve_checkpoint
+
+    path = resolve_checkpoint(args.checkpoint)
+    data = read_checkpoint(path)
+    cfg = data["config"]
+    n_params = sum(v.numel() for v in data["model"].values())
+    print(f"{path} ({path.stat().st_size / 1e6:.1f} MB)")
+    print(f"  model: {cfg['model']['kind']}, {cfg['model']['encoder']}, {n_params / 1e6:.2f}M parameters, "
+          f"{cfg['data']['image_size']}x{cfg['data']['image_size']} crops (config '{cfg.get('name', '?')}')")
+    print(f"  trained: step {data['step']}, epoch {data['epoch']}")
+    for key, value in data.get("extra", {}).get("exported", {}).items():
+        print(f"  {key}: {value}")
+    return 0
+
+
 def _cmd_worker(args: argparse.Namespace) -> int:
     from ddfho.worker.server import run
 
@@ -199,7 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"ddfho {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    mdl = sub.add_parser("model", help="trained models: export a checkpoint for shipping")
+    mdl = sub.add_parser("model", help="trained models: export one for shipping, show how one was trained")
     mdl_sub = mdl.add_subparsers(dest="model_command", metavar="ACTION", required=True)
     mex = mdl_sub.add_parser("export", help="the model alone (no optimiser state), float16 by default")
     mex.add_argument("--checkpoint", required=True)
@@ -208,6 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
     mex.add_argument("--info", action="append", default=[], metavar="KEY=VALUE",
                      help='how it was trained, e.g. --info command="ddfho train ..." (repeatable)')
     mex.set_defaults(func=_cmd_model_export)
+    minfo = mdl_sub.add_parser("info", help="what a checkpoint holds and how it was trained")
+    minfo.add_argument("checkpoint", nargs="?", help="default: the installed default model")
+    minfo.set_defaults(func=_cmd_model_info)
 
     hand = sub.add_parser("hand", help="the hand model: export posed hand meshes")
     hand_sub = hand.add_subparsers(dest="hand_command", metavar="ACTION", required=True)
