@@ -1,0 +1,75 @@
+"""The shipped default model and sample inputs, as a new user first meets them:
+``ddfho reconstruct --example NAME`` with no checkpoint, the worker (and so the
+Blender add-on) with no checkpoint, and ``ddfho model info``.
+
+The bounds are modest on purpose: they catch a missing, damaged or wrong model (an
+untrained one scores about 0 at 10 mm), not a few points of accuracy, which
+docs/BENCHMARKS.md measures on the whole test split.
+"""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from ddfho.cli import main
+from ddfho.default_model import default_checkpoint
+from ddfho.examples import example, list_examples
+from ddfho.metrics import evaluate_points, sample_surface
+
+SHIPPED_EXAMPLES = ["bottle", "camera", "can", "knife"]
+#: F@10mm of each example's draft-quality mesh, measured when the model shipped:
+#: the bound leaves a wide margin under the lowest.
+F10_BOUND = 0.30
+
+
+def _scores(mesh_path, name):
+    pred = trimesh.load(mesh_path, force="mesh")
+    gt = trimesh.load(example(name).ground_truth, force="mesh")
+    assert len(pred.faces) > 100, f"{name}: {len(pred.faces)} faces"
+    return evaluate_points(sample_surface(pred.vertices, pred.faces, n=10000, seed=0),
+                           sample_surface(gt.vertices, gt.faces, n=10000, seed=0))
+
+
+def test_the_default_model_and_the_examples_ship():
+    ck = default_checkpoint()
+    assert ck is not None, "core/ddfho/models/default.pt is missing"
+    assert ck.stat().st_size < 30e6
+    assert list_examples() == SHIPPED_EXAMPLES
+    for name in SHIPPED_EXAMPLES:
+        assert example(name).info["split"] == "test"  # never seen in training
+
+
+@pytest.mark.parametrize("name", SHIPPED_EXAMPLES)
+def test_reconstruct_an_example_with_the_default_model(name, tmp_path):
+    out = tmp_path / f"{name}.glb"
+    subprocess.run([sys.executable, "-m", "ddfho.cli", "reconstruct", "--example", name, "--quality", "draft",
+                    "-o", str(out), "--quiet"], check=True, timeout=300)
+    scores = _scores(out, name)  # both in the camera frame
+    assert scores["f@10mm"] > F10_BOUND, scores
+
+
+def test_the_worker_uses_the_default_model_when_given_no_checkpoint(tmp_path):
+    from ddfho.worker.client import WorkerClient
+
+    ex = example("can")
+    camera = json.loads(ex.camera.read_text())
+    request = {"image": str(ex.image), "K": camera["K"], "image_size": [camera["width"], camera["height"]],
+               "hand": json.loads(ex.hand.read_text()), "checkpoint": None, "quality": "draft", "device": "cpu",
+               "output": str(tmp_path / "mesh.npz"), "export": str(tmp_path / "can.ply")}
+    final = WorkerClient(sys.executable, request).start().wait(300)
+    assert final is not None and final["type"] == "result", final
+    with np.load(tmp_path / "mesh.npz") as mesh:
+        assert len(mesh["faces"]) > 100
+    assert _scores(tmp_path / "can.ply", "can")["f@10mm"] > F10_BOUND
+
+
+def test_model_info_tells_how_the_default_model_was_trained(capsys):
+    assert main(["model", "info"]) == 0
+    out = capsys.readouterr().out
+    assert "default.pt" in out and "model: ddf, resnet18" in out
+    assert "command: ddfho train --config configs/cpu.yaml" in out
+    assert "data: ddfho synth" in out and "train_seconds:" in out
