@@ -110,13 +110,20 @@ class Reconstructor:
         r = self.resolution
         axis = np.linspace(-1.0, 1.0, r)
         grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
-        g = torch.as_tensor(grid, dtype=torch.float32, device=self.device)
+        # The model knows the domain ball only (it is trained there, like DDF-HO's rays), so
+        # only grid points within a voxel of it are queried (52 % of the cube); the rest
+        # count as outside, which closes a surface cut by the ball as the DDF domain does.
+        inside = np.linalg.norm(grid, axis=1) <= 1.0 + 2.0 / (r - 1)
+        g = torch.as_tensor(grid[inside], dtype=torch.float32, device=self.device)
         values = []
         for start in range(0, len(g), self.chunk):
             values.append(self.model.query(pyramid, batch, g[None, start:start + self.chunk])["sdf"][0].cpu())
             if progress is not None:
                 progress(min(len(g), start + self.chunk) / len(g))
-        field = torch.cat(values).numpy().reshape(r, r, r)
+        queried = torch.cat(values).numpy()
+        field = np.full(len(grid), max(1.0, float(queried.max(initial=0.0))), dtype=queried.dtype)
+        field[inside] = queried
+        field = field.reshape(r, r, r)
         if not (field.min() < 0 < field.max()):
             return np.zeros((0, 3))
         verts, _, _, _ = marching_cubes(field, 0.0, spacing=(2.0 / (r - 1),) * 3)
