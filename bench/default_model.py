@@ -95,7 +95,7 @@ def main(argv=None) -> int:
     data, runs = ROOT / args.data, ROOT / args.runs
     runs.mkdir(parents=True, exist_ok=True)
     record = runs / "recipe.json"
-    log = json.loads(record.read_text()) if record.is_file() else {}
+    log: dict = {}  # this run's entries, merged into the record at the end (another stage may run beside it)
     stages = args.only or STAGES
     cfg = str(ROOT / "configs" / "cpu.yaml")
     methods = {"ddf": [], "sdf": ["--set", "model.kind=sdf"]}
@@ -145,7 +145,13 @@ def main(argv=None) -> int:
         if "examples" in stages:
             log.setdefault("examples", []).extend(export_examples(data))
     finally:
-        record.write_text(json.dumps(log, indent=1) + "\n")
+        merged = json.loads(record.read_text()) if record.is_file() else {}
+        for stage, entries in log.items():
+            merged.setdefault(stage, []).extend(entries)
+        from ddfho.io_utils import atomic_path
+
+        with atomic_path(record) as tmp:
+            tmp.write_text(json.dumps(merged, indent=1) + "\n")
     return 0
 
 
