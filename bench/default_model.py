@@ -67,7 +67,7 @@ def _run_together(jobs: list[tuple[list[str], str]], log: dict) -> None:
         if proc.wait() != 0:
             failed.append(stage)
         log.setdefault(stage, []).append({"command": text, "seconds": round(time.monotonic() - t0, 1),
-                                          "threads": 1 if len(jobs) > 1 else "all", "exit": proc.returncode})
+                                          "threads": env.get("OMP_NUM_THREADS", "all"), "exit": proc.returncode})
     if failed:
         raise SystemExit(f"stage {', '.join(failed)} failed")
 

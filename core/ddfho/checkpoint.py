@@ -7,6 +7,8 @@ values, never code.  A checkpoint alone rebuilds its model (:func:`load_model`).
 
 from __future__ import annotations
 
+import os
+
 import random
 from pathlib import Path
 
@@ -117,6 +119,13 @@ def load_model(path: str | Path, map_location="cpu") -> tuple[torch.nn.Module, C
     return model, cfg
 
 
+def _shown_path(path: str | Path) -> str:
+    """``path`` relative to the working directory when it lies below it (so a shipped
+    model does not carry the exporting machine's absolute paths), else as given."""
+    rel = os.path.relpath(Path(path).resolve())
+    return str(path) if rel.startswith("..") else rel
+
+
 def export_model(src: str | Path, dst: str | Path, half: bool = True, info: dict | None = None) -> Path:
     """Write a checkpoint's model alone, for shipping: no optimiser or RNG state,
     floating-point weights in float16 when ``half`` (about half the size; they are
@@ -124,7 +133,7 @@ def export_model(src: str | Path, dst: str | Path, half: bool = True, info: dict
     ``extra["exported"]`` together with the step, epoch and source file.  Atomic."""
     data = read_checkpoint(src)
     weights = {k: (v.half() if half and v.is_floating_point() else v) for k, v in data["model"].items()}
-    exported = {"source": str(src), "step": int(data["step"]), "epoch": int(data["epoch"]),
+    exported = {"source": _shown_path(src), "step": int(data["step"]), "epoch": int(data["epoch"]),
                 "dtype": "float16" if half else "float32", **(info or {})}
     payload = {key: data[key] for key in ("format", "version", "ddfho_version", "config", "step", "epoch")}
     payload.update(model=weights, extra={**data.get("extra", {}), "exported": exported})

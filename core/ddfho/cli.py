@@ -159,14 +159,16 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
 
 
 def _run_record(checkpoint: Path) -> dict:
-    """What a run folder (RUN/checkpoints/X.pt) says about its training: wall seconds."""
-    import csv
+    """What a run folder (RUN/checkpoints/X.pt) says about its training up to that
+    checkpoint: wall seconds summed over its sittings (resumes)."""
+    from ddfho.checkpoint import read_checkpoint
+    from ddfho.train import training_time
 
     metrics = checkpoint.resolve().parent.parent / "metrics.csv"
     if not metrics.is_file():
         return {}
-    rows = [r for r in csv.DictReader(metrics.open()) if r.get("split") == "train"]
-    return {"train_seconds": round(float(rows[-1]["seconds"]), 1)} if rows else {}
+    seconds, sittings = training_time(metrics, until_step=int(read_checkpoint(checkpoint)["step"]))
+    return {"train_seconds": round(seconds, 1), "train_sittings": sittings} if sittings else {}
 
 
 def _cmd_model_export(args: argparse.Namespace) -> int:

@@ -343,6 +343,26 @@ class Trainer:
                 "seconds": time.perf_counter() - start, "checkpoint": str(self.ckpt_dir / "last.pt")}
 
 
+def training_time(csv_path: Path, until_step: int | None = None) -> tuple[float, int]:
+    """(wall seconds, sittings) a run's metrics.csv records up to ``until_step``.
+
+    The seconds column counts from the start of each sitting (a resume starts it again
+    at 0), so the total is the sum of each sitting's last value; steps an interrupted
+    sitting did after its last checkpoint were dropped on resume and are not counted.
+    """
+    with open(csv_path, newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["split"] == "train"
+                and (until_step is None or int(r["step"]) <= until_step)]
+    total, sittings, last = 0.0, 0, None
+    for r in rows:
+        t = float(r["seconds"])
+        if last is None or t < last:  # a new sitting
+            total += last or 0.0
+            sittings += 1
+        last = t
+    return total + (last or 0.0), sittings
+
+
 def plot_curves(csv_path: Path, png_path: Path) -> None:
     """Training and validation loss against step, as a PNG."""
     import matplotlib
