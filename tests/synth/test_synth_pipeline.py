@@ -119,6 +119,23 @@ def test_sharded_runs_make_the_same_samples(tiny_dataset, tmp_path, fast_setting
         assert np.mean(a.segm == b.segm) > 0.99
 
 
+def test_rendering_one_split_makes_exactly_that_splits_samples_of_the_full_dataset(tmp_path, fast_settings):
+    settings = fast_settings(seed=3, categories=("can",), grasps_per_object=1)  # sample k = instance k
+    full = run_synth(tmp_path / "full", settings, num=4, progress=False)
+    only = run_synth(tmp_path / "test", settings, num=4, split="test", progress=False)
+    assert only.requested == 1 and only.made == read_split(tmp_path / "full", "test") == [1]
+    assert read_split(tmp_path / "test", "test") == [1] and not read_split(tmp_path / "test", "train")
+    a, b = read_sample(tmp_path / "full", 1), read_sample(tmp_path / "test", 1)
+    volatile = ("timings", "render")
+    assert {k: v for k, v in a.meta.items() if k not in volatile} == \
+           {k: v for k, v in b.meta.items() if k not in volatile}
+    for k in a.rays:
+        np.testing.assert_array_equal(a.rays[k], b.rays[k])
+    assert len(full.made) == 4
+    with pytest.raises(DdfhoError, match="--split nope"):
+        run_synth(tmp_path / "test", settings, num=4, split="nope", progress=False)
+
+
 def test_other_settings_into_the_same_folder_are_refused(tiny_dataset, fast_settings):
     root, _ = tiny_dataset
     with pytest.raises(DdfhoError, match="other settings"):

@@ -99,8 +99,10 @@ def group_by_object(todo: list[int], settings: SynthSettings) -> list[list[int]]
 
 
 def run_synth(root: Path, settings: SynthSettings, num: int, shard: tuple[int, int] = (0, 1), workers: int = 1,
-              device: str = "auto", progress: bool = True) -> SynthReport:
-    """Render samples ``0..num-1`` of this shard into ``root`` (resuming)."""
+              device: str = "auto", progress: bool = True, split: str | None = None) -> SynthReport:
+    """Render samples ``0..num-1`` of this shard into ``root`` (resuming); with
+    ``split``, only those the plan puts in that split (each sample is a pure function of
+    the settings and its index, so these are the very samples of the full dataset)."""
     if num < 1:
         raise DdfhoError("--num must be at least 1")
     if workers < 1:
@@ -112,7 +114,10 @@ def run_synth(root: Path, settings: SynthSettings, num: int, shard: tuple[int, i
     if shard == (0, 1):
         remove_stale_temporaries(root)  # other shards may be writing when sharded
     done = finished_samples(root)
-    wanted = [k for k in range(shard[0], num, shard[1])]
+    if split is not None and split not in ("train", "val", "test"):
+        raise DdfhoError(f"--split {split}: choose train, val or test")
+    in_split = split_of_sample(settings)
+    wanted = [k for k in range(shard[0], num, shard[1]) if split is None or in_split(k) == split]
     todo = [k for k in wanted if k not in done and not _failure_path(root, k).exists()]
     report = SynthReport(requested=len(wanted), already_done=len(wanted) - len(todo))
     start = time.perf_counter()
@@ -170,8 +175,8 @@ def check_inputs(settings: SynthSettings) -> None:
         scan_objects(settings.objects_dir)  # raises on a missing or empty folder
 
 
-def refresh_splits(root: Path, settings: SynthSettings) -> dict[str, int]:
-    """Rewrite the split files from the samples present; returns the count per split."""
+def split_of_sample(settings: SynthSettings):
+    """index -> "train" | "val" | "test", as the plan assigns it (by object instance)."""
     from ddfho.synth.plan import plan_sample
 
     n_files = None
@@ -179,8 +184,13 @@ def refresh_splits(root: Path, settings: SynthSettings) -> dict[str, int]:
         from ddfho.shapes import scan_objects
 
         n_files = len(scan_objects(settings.objects_dir))
-    split_of = {k: plan_sample(k, settings.grasps_per_object, len(settings.categories), n_files).split
-                for k in finished_samples(root)}
+    return lambda k: plan_sample(k, settings.grasps_per_object, len(settings.categories), n_files).split
+
+
+def refresh_splits(root: Path, settings: SynthSettings) -> dict[str, int]:
+    """Rewrite the split files from the samples present; returns the count per split."""
+    split = split_of_sample(settings)
+    split_of = {k: split(k) for k in finished_samples(root)}
     write_splits(root, split_of)
     counts = {s: sum(1 for v in split_of.values() if v == s) for s in ("train", "val", "test")}
     return counts
