@@ -2,7 +2,7 @@
 ablations, pose noise), from the ``report.json`` files ``ddfho evaluate`` writes.
 
     .venv/bin/python bench/compare.py --report "DDF-HO=runs/ddf/eval" --report "SDF=runs/sdf/eval" \\
-        [-o docs/images/ddf_vs_sdf.png]
+        [--report "DDF-HO points=runs/ddf/eval#DDF-HO (DDF points)"] [-o docs/images/ddf_vs_sdf.png]
 
 Prints Markdown: overall F-5 / F-10 / CD x1e4 per method with the paper's ObMan rows
 for reference, and the per-category table; writes the per-category chart.
@@ -17,17 +17,22 @@ from pathlib import Path
 
 
 def load_summaries(specs: list[str]) -> dict:
-    """{name: mesh summary} from "NAME=DIR_OR_report.json" specs."""
+    """{name: summary} from "NAME=DIR_OR_report.json[#METHOD]" specs: the report's mesh
+    summary, or with #METHOD one of its other methods (e.g. "DDF-HO (DDF points)")."""
     out = {}
     for spec in specs:
         name, sep, where = spec.partition("=")
         if not sep:
             raise SystemExit(f"--report '{spec}' must look like NAME=DIR")
+        where, _, method = where.partition("#")
         path = Path(where)
         path = path / "report.json" if path.is_dir() else path
         if not path.is_file():
             raise SystemExit(f"no report at {path}; run `ddfho evaluate ... --out DIR` first")
-        out[name] = json.loads(path.read_text())["summary"]
+        report = json.loads(path.read_text())
+        if method and method not in report.get("methods", {}):
+            raise SystemExit(f"{path} has no method '{method}' (it has: {', '.join(report.get('methods', {})) or 'none'})")
+        out[name] = report["methods"][method] if method else report["summary"]
     return out
 
 
@@ -39,12 +44,16 @@ def main(argv=None) -> int:
     p.add_argument("--report", action="append", required=True, metavar="NAME=DIR")
     p.add_argument("-o", "--output", help="chart PNG")
     p.add_argument("--title", default="")
+    p.add_argument("--markdown", help="also write the tables to this file")
     args = p.parse_args(argv)
     summaries = load_summaries(args.report)
-    print(compare_methods(summaries))
-    print("| Paper, ObMan test (reference) | F-5 ↑ | F-10 ↑ | CD x1e4 ↓ |\n|---|---:|---:|---:|")
+    text = compare_methods(summaries) + "\n| Paper, ObMan test (reference) | F-5 ↑ | F-10 ↑ | CD x1e4 ↓ |\n|---|---:|---:|---:|\n"
     for name, v in PAPER_OBMAN.items():
-        print(f"| {name} | {v['f@5mm']:.2f} | {v['f@10mm']:.2f} | {v['cd_x1e4']:.2f} |")
+        text += f"| {name} | {v['f@5mm']:.2f} | {v['f@10mm']:.2f} | {v['cd_x1e4']:.2f} |\n"
+    print(text, end="")
+    if args.markdown:
+        with atomic_path(Path(args.markdown)) as tmp:
+            tmp.write_text(text)
     if args.output:
         with atomic_path(Path(args.output)) as tmp:
             tmp.write_bytes(render_chart(summaries, args.title))

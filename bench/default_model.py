@@ -130,8 +130,11 @@ def main(argv=None) -> int:
             if noisy:
                 _run_together(noisy, log)
         if "compare" in stages:
-            _run([sys.executable, str(ROOT / "bench" / "compare.py"), "--report", f"DDF-HO={ddf / 'eval-test'}",
-                  "--report", f"SDF baseline={runs / 'cpu-sdf' / 'eval-test'}", "-o",
+            _run([sys.executable, str(ROOT / "bench" / "compare.py"),
+                  "--report", f"DDF-HO points={ddf / 'eval-test'}#DDF-HO (DDF points)",
+                  "--report", f"DDF-HO mesh={ddf / 'eval-test'}",
+                  "--report", f"SDF baseline={runs / 'cpu-sdf' / 'eval-test'}", "--markdown", str(runs / "compare.md"),
+                  "-o",
                   str(ROOT / "docs" / "images" / "ddf_vs_sdf.png")], log, "compare")
         if "export" in stages:
             steps = _steps_done(ddf)
