@@ -107,6 +107,8 @@ def run_synth(root: Path, settings: SynthSettings, num: int, shard: tuple[int, i
         raise DdfhoError("--num must be at least 1")
     if workers < 1:
         raise DdfhoError("--workers must be at least 1")
+    if split is not None and split not in ("train", "val", "test"):
+        raise DdfhoError(f"--split {split}: choose train, val or test")
     check_inputs(settings)
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
@@ -114,8 +116,6 @@ def run_synth(root: Path, settings: SynthSettings, num: int, shard: tuple[int, i
     if shard == (0, 1):
         remove_stale_temporaries(root)  # other shards may be writing when sharded
     done = finished_samples(root)
-    if split is not None and split not in ("train", "val", "test"):
-        raise DdfhoError(f"--split {split}: choose train, val or test")
     in_split = split_of_sample(settings)
     wanted = [k for k in range(shard[0], num, shard[1]) if split is None or in_split(k) == split]
     todo = [k for k in wanted if k not in done and not _failure_path(root, k).exists()]
