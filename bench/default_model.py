@@ -81,6 +81,12 @@ def _steps_done(run: Path) -> int:
     return int(read_checkpoint(ck)["step"])
 
 
+def _eval_dir(run: Path, name: str = "eval-test") -> Path:
+    """Report folder of an evaluation of the run's current last.pt: named by its step, so
+    a run trained further (a larger --steps) is evaluated again, never reported stale."""
+    return run / f"{name}-step{_steps_done(run)}"
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", default="data/synth4k")
@@ -110,10 +116,10 @@ def main(argv=None) -> int:
                 trains.append(([*DDFHO, "train", "--config", cfg, *extra, "--data", str(data), "--out", str(run),
                                 "--max-steps", str(args.steps), "--quiet",
                                 *(["--resume"] if _steps_done(run) else [])], f"train-{kind}"))
-            if f"eval-{kind}" in stages and not (run / "eval-test" / "report.json").is_file():
+            if f"eval-{kind}" in stages and not (_eval_dir(run) / "report.json").is_file():
                 evals.append(([*DDFHO, "evaluate", "--checkpoint", str(run / "checkpoints" / "last.pt"), "--data",
                                str(data), "--split", "test", "--quality", args.quality, "--out",
-                               str(run / "eval-test"), "--quiet"], f"eval-{kind}"))
+                               str(_eval_dir(run)), "--quiet"], f"eval-{kind}"))
         if trains:
             _run_together(trains, log)
         if evals:
@@ -122,7 +128,7 @@ def main(argv=None) -> int:
         if "eval-noise" in stages:
             noisy = []
             for sigma in ("0.1", "0.5"):
-                out = ddf / f"eval-test-noise{sigma}"
+                out = _eval_dir(ddf, f"eval-test-noise{sigma}")
                 if not (out / "report.json").is_file():
                     noisy.append(([*DDFHO, "evaluate", "--checkpoint", str(ddf / "checkpoints" / "last.pt"), "--data",
                                    str(data), "--split", "test", "--quality", args.quality, "--pose-noise", sigma,
@@ -131,9 +137,9 @@ def main(argv=None) -> int:
                 _run_together(noisy, log)
         if "compare" in stages:
             _run([sys.executable, str(ROOT / "bench" / "compare.py"),
-                  "--report", f"DDF-HO points={ddf / 'eval-test'}#DDF-HO (DDF points)",
-                  "--report", f"DDF-HO mesh={ddf / 'eval-test'}",
-                  "--report", f"SDF baseline={runs / 'cpu-sdf' / 'eval-test'}", "--markdown", str(runs / "compare.md"),
+                  "--report", f"DDF-HO points={_eval_dir(ddf)}#DDF-HO (DDF points)",
+                  "--report", f"DDF-HO mesh={_eval_dir(ddf)}",
+                  "--report", f"SDF baseline={_eval_dir(runs / 'cpu-sdf')}", "--markdown", str(runs / "compare.md"),
                   "-o",
                   str(ROOT / "docs" / "images" / "ddf_vs_sdf.png")], log, "compare")
         if "export" in stages:
