@@ -30,8 +30,9 @@ def load_summaries(specs: list[str]) -> dict:
         if not path.is_file():
             raise SystemExit(f"no report at {path}; run `ddfho evaluate ... --out DIR` first")
         report = json.loads(path.read_text())
-        if method and method not in report.get("methods", {}):
-            raise SystemExit(f"{path} has no method '{method}' (it has: {', '.join(report.get('methods', {})) or 'none'})")
+        others = report.get("methods", {})
+        if method and method not in others:
+            raise SystemExit(f"{path} has no method '{method}' (it has: {', '.join(others) or 'none'})")
         out[name] = report["methods"][method] if method else report["summary"]
     return out
 
@@ -47,7 +48,8 @@ def main(argv=None) -> int:
     p.add_argument("--markdown", help="also write the tables to this file")
     args = p.parse_args(argv)
     summaries = load_summaries(args.report)
-    text = compare_methods(summaries) + "\n| Paper, ObMan test (reference) | F-5 ↑ | F-10 ↑ | CD x1e4 ↓ |\n|---|---:|---:|---:|\n"
+    text = compare_methods(summaries)
+    text += "\n| Paper, ObMan test (reference) | F-5 ↑ | F-10 ↑ | CD x1e4 ↓ |\n|---|---:|---:|---:|\n"
     for name, v in PAPER_OBMAN.items():
         text += f"| {name} | {v['f@5mm']:.2f} | {v['f@10mm']:.2f} | {v['cd_x1e4']:.2f} |\n"
     print(text, end="")

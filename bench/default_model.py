@@ -109,19 +109,23 @@ def main(argv=None) -> int:
         if "data" in stages:
             _run([*DDFHO, "synth", "--out", str(data), "--num", str(args.num), "--seed", "0", "--workers", "2",
                   "--quiet"], log, "data")
-        trains, evals = [], []
+        trains = []
         for kind, extra in methods.items():
-            run = runs / f"cpu-{kind}"
-            if f"train-{kind}" in stages and _steps_done(run) < args.steps:
+            run, done = runs / f"cpu-{kind}", _steps_done(runs / f"cpu-{kind}")
+            if f"train-{kind}" in stages and done < args.steps:
                 trains.append(([*DDFHO, "train", "--config", cfg, *extra, "--data", str(data), "--out", str(run),
-                                "--max-steps", str(args.steps), "--quiet",
-                                *(["--resume"] if _steps_done(run) else [])], f"train-{kind}"))
-            if f"eval-{kind}" in stages and not (_eval_dir(run) / "report.json").is_file():
-                evals.append(([*DDFHO, "evaluate", "--checkpoint", str(run / "checkpoints" / "last.pt"), "--data",
-                               str(data), "--split", "test", "--quality", args.quality, "--out",
-                               str(_eval_dir(run)), "--quiet"], f"eval-{kind}"))
+                                "--max-steps", str(args.steps), "--quiet", *(["--resume"] if done else [])],
+                               f"train-{kind}"))
         if trains:
             _run_together(trains, log)
+        evals = []  # named after the checkpoints the trainings just left
+        for kind in methods:
+            run = runs / f"cpu-{kind}"
+            out = _eval_dir(run)
+            if f"eval-{kind}" in stages and not (out / "report.json").is_file():
+                evals.append(([*DDFHO, "evaluate", "--checkpoint", str(run / "checkpoints" / "last.pt"), "--data",
+                               str(data), "--split", "test", "--quality", args.quality, "--out", str(out), "--quiet"],
+                              f"eval-{kind}"))
         if evals:
             _run_together(evals, log)
         ddf = runs / "cpu-ddf"
@@ -136,12 +140,11 @@ def main(argv=None) -> int:
             if noisy:
                 _run_together(noisy, log)
         if "compare" in stages:
+            ddf_eval = _eval_dir(ddf)
             _run([sys.executable, str(ROOT / "bench" / "compare.py"),
-                  "--report", f"DDF-HO points={_eval_dir(ddf)}#DDF-HO (DDF points)",
-                  "--report", f"DDF-HO mesh={_eval_dir(ddf)}",
+                  "--report", f"DDF-HO points={ddf_eval}#DDF-HO (DDF points)", "--report", f"DDF-HO mesh={ddf_eval}",
                   "--report", f"SDF baseline={_eval_dir(runs / 'cpu-sdf')}", "--markdown", str(runs / "compare.md"),
-                  "-o",
-                  str(ROOT / "docs" / "images" / "ddf_vs_sdf.png")], log, "compare")
+                  "-o", str(ROOT / "docs" / "images" / "ddf_vs_sdf.png")], log, "compare")
         if "export" in stages:
             steps = _steps_done(ddf)
             _run([*DDFHO, "model", "export", "--checkpoint", str(ddf / "checkpoints" / "last.pt"), "-o",

@@ -8,7 +8,6 @@ values, never code.  A checkpoint alone rebuilds its model (:func:`load_model`).
 from __future__ import annotations
 
 import os
-
 import random
 from pathlib import Path
 

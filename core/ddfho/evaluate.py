@@ -42,10 +42,10 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
         raise DdfhoError(f"{data_dir} has no '{split}' samples to evaluate")
     recon = Reconstructor(model, cfg, quality=quality, device=device)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    with closing(hold_folder_lock(out, "evaluation")):  # one evaluation per report folder
-        signature = {"checkpoint": str(Path(checkpoint).resolve()), "checkpoint_bytes": Path(checkpoint).stat().st_size,
-                     "checkpoint_mtime_ns": Path(checkpoint).stat().st_mtime_ns, "data": str(Path(data_dir).resolve()),
+    with closing(hold_folder_lock(out, "evaluation")):  # one evaluation per report folder (made if missing)
+        stat = Path(checkpoint).stat()
+        signature = {"checkpoint": str(Path(checkpoint).resolve()), "checkpoint_bytes": stat.st_size,
+                     "checkpoint_mtime_ns": stat.st_mtime_ns, "data": str(Path(data_dir).resolve()),
                      "split": split, "quality": quality, "pose_noise": pose_noise, "seed": seed}
         partial = _Partial(out / PARTIAL_NAME, signature)
         rows = partial.rows()
@@ -53,7 +53,8 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=n, initial=min(len(rows), n), unit="sample", desc=f"evaluate {split}", dynamic_ncols=True)
+            bar = tqdm(total=n, initial=min(len(rows), n), unit="sample", desc=f"evaluate {split}",
+                       dynamic_ncols=True)
         for i in range(len(rows), n):
             start = time.perf_counter()
             item = dataset.get(i, extras=False)
@@ -89,7 +90,8 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
         name = "DDF-HO" if cfg.model.kind == "ddf" else "SDF baseline"
         results = {}
         for source in ("mesh", "points"):
-            per = [{"category": r["category"], **{k[len(source) + 1:]: v for k, v in r.items() if k.startswith(source + "_")}}
+            prefix = source + "_"
+            per = [{"category": r["category"], **{k[len(prefix):]: v for k, v in r.items() if k.startswith(prefix)}}
                    for r in rows]
             results[source] = summarise(per)
         title = f"{name} on {Path(data_dir).name}/{split}" + (f", pose noise {pose_noise}" if pose_noise else "")

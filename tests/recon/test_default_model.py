@@ -53,19 +53,14 @@ def test_reconstruct_an_example_with_the_default_model(tmp_path):
 
 
 def test_every_example_gives_a_mesh_near_its_true_object(tmp_path):
-    from ddfho.data.transforms import load_rgb
-    from ddfho.hand.pose_file import read_pose_file
-    from ddfho.io_utils import write_mesh
-    from ddfho.recon.inputs import read_camera
-    from ddfho.recon.photo import reconstruct_mesh
+    from ddfho.recon.photo import reconstruct_photo
 
     f10 = {}
     for name in SHIPPED_EXAMPLES:
         ex = example(name)
-        image = load_rgb(ex.image)
-        K = read_camera(ex.camera, image.shape[1], image.shape[0])
-        verts, faces = reconstruct_mesh(image, K, read_pose_file(ex.hand), None, quality="draft")
-        f10[name] = _scores(write_mesh(tmp_path / f"{name}.ply", verts, faces), name)["f@10mm"]
+        mesh = reconstruct_photo(ex.image, ex.hand, ex.camera, None, tmp_path / f"{name}.ply", quality="draft",
+                                 progress=False)
+        f10[name] = _scores(mesh, name)["f@10mm"]
     assert np.mean(list(f10.values())) > MEAN_F10_BOUND, f10
 
 
