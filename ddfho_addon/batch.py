@@ -34,13 +34,15 @@ FORMATS = ("ply", "obj", "glb", "stl")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from ddfho.quality import DEFAULT_QUALITY, QUALITIES
+
     p = argparse.ArgumentParser(prog="ddfho_addon.batch", description=__doc__.split("\n\n")[0])
     p.add_argument("--manifest", required=True, help="JSON-lines file, one item per line")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     p.add_argument("--scene", metavar="BLEND", help="open this .blend first (the bpy module has no -b FILE)")
     p.add_argument("--python", default="", help="worker interpreter (default: the add-on's preference, else found)")
     p.add_argument("--checkpoint", default="", help="model checkpoint (default: the preference, else the default model)")
-    p.add_argument("--quality", default="normal", choices=("draft", "normal", "high"))
+    p.add_argument("--quality", default=DEFAULT_QUALITY, choices=QUALITIES)
     p.add_argument("--device", default="", help="cpu, cuda or auto (default: the preference, else cpu)")
     p.add_argument("--format", default="ply", choices=FORMATS, help="mesh file format (default ply)")
     p.add_argument("--no-hand", action="store_true", help="do not add the posed hand to results.blend")

@@ -4,10 +4,9 @@
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, PointerProperty, StringProperty
+from ddfho.quality import DEFAULT_QUALITY, QUALITY_PRESETS
 
-QUALITIES = (("draft", "Draft", "Fewest rays and a coarse mesh (fastest)"),
-             ("normal", "Normal", "The default balance of detail and time"),
-             ("high", "High", "Most rays and the finest mesh (slowest)"))
+QUALITIES = tuple((name, p.label, p.description) for name, p in QUALITY_PRESETS.items())
 
 
 def _is_armature(self, obj) -> bool:
@@ -28,7 +27,7 @@ class DDFHO_PG_inputs(bpy.types.PropertyGroup):
                               description="Hand armature with MANO bones (Add Hand makes one)")
     camera: PointerProperty(name="Camera", type=bpy.types.Object, poll=_is_camera,
                             description="Camera the photo was taken with (empty: the scene camera)")
-    quality: EnumProperty(name="Quality", items=QUALITIES, default="normal")
+    quality: EnumProperty(name="Quality", items=QUALITIES, default=DEFAULT_QUALITY)
     checkpoint: StringProperty(name="Checkpoint", subtype="FILE_PATH",
                                description="Use this checkpoint instead of the one in the preferences")
 

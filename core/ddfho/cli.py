@@ -210,6 +210,7 @@ def _cmd_worker(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from ddfho.hand.presets import PRESETS
+    from ddfho.quality import DEFAULT_QUALITY, QUALITIES
 
     parser = argparse.ArgumentParser(
         prog="ddfho",
@@ -296,7 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="Gaussian noise (radians) added to the input hand pose")
     ev.add_argument("--out", metavar="DIR", help="report folder (default: next to the run)")
     ev.add_argument("--limit", type=int, help="evaluate only the first N samples")
-    ev.add_argument("--quality", default="normal", choices=("draft", "normal", "high"))
+    ev.add_argument("--quality", default=DEFAULT_QUALITY, choices=QUALITIES)
     ev.add_argument("--device", default="cpu")
     ev.add_argument("--data-kind", default="auto", choices=("auto", "synthetic", "obman", "ho3d", "mow"))
     ev.add_argument("--mano", metavar="PKL")
@@ -312,7 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--checkpoint", metavar="CK", help="trained model (default: the installed default model)")
     rc.add_argument("-o", "--output", required=True, help="out.glb | .obj | .ply")
     rc.add_argument("--frame", default="camera", choices=("camera", "hand"), help="frame of the written mesh")
-    rc.add_argument("--quality", default="normal", choices=("draft", "normal", "high"))
+    rc.add_argument("--quality", default=DEFAULT_QUALITY, choices=QUALITIES)
     rc.add_argument("--device", default="cpu")
     rc.add_argument("--mano", metavar="PKL")
     rc.add_argument("--quiet", action="store_true")

@@ -18,9 +18,10 @@ import torch
 
 from ddfho.data import batch as keys
 from ddfho.errors import DdfhoError
+from ddfho.quality import QUALITY_PRESETS
 
 #: Quality presets: (views, rays per side of each view's grid, meshing resolution).
-QUALITY = {"draft": (12, 48, 64), "normal": (20, 64, 96), "high": (42, 96, 128)}
+QUALITY = {name: (p.views, p.grid, p.resolution) for name, p in QUALITY_PRESETS.items()}
 
 
 @dataclass

@@ -18,9 +18,9 @@ import numpy as np
 
 from ddfho.errors import DdfhoError
 from ddfho.hand.pose_file import pose_from_dict
+from ddfho.quality import DEFAULT_QUALITY, QUALITIES
 from ddfho.recon.inputs import camera_from_dict
 
-QUALITIES = ("draft", "normal", "high")
 #: Events after which the worker sends nothing more and exits.
 FINAL = ("result", "error", "cancelled")
 EVENT_TYPES = ("started", "progress", *FINAL)
@@ -28,7 +28,7 @@ EXIT_OK, EXIT_ERROR, EXIT_CANCELLED = 0, 1, 3
 CANCEL = {"type": "cancel"}
 
 _REQUIRED = ("image", "K", "hand", "output")
-_OPTIONAL = {"image_size": None, "checkpoint": None, "quality": "normal", "device": "cpu", "export": None}
+_OPTIONAL = {"image_size": None, "checkpoint": None, "quality": DEFAULT_QUALITY, "device": "cpu", "export": None}
 
 
 @dataclass(frozen=True)
@@ -49,7 +49,7 @@ class Request:
     output: Path
     image_size: tuple[int, int] | None = None
     checkpoint: Path | None = None
-    quality: str = "normal"
+    quality: str = DEFAULT_QUALITY
     device: str = "cpu"
     export: Path | None = None
 
