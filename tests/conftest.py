@@ -1,6 +1,12 @@
-"""Shared fixtures.  The open hand is built once per test session (about 3 s)."""
+"""Shared fixtures.  The open hand is built once per test session (about 3 s).
+
+bpy (Blender as a Python module) is a declared test dependency (``pip install -e
+'.[test]'``): without it the run stops here with one error instead of skipping every
+Blender test and passing.
+"""
 
 import os
+import sys
 import tempfile
 
 import pytest
@@ -8,6 +14,17 @@ import torch
 
 # Keep the tests hermetic: derived-file caches go to a fresh folder, never the user's.
 os.environ["DDFHO_CACHE_DIR"] = tempfile.mkdtemp(prefix="ddfho-test-cache-")
+
+
+def pytest_configure(config):
+    """Fail the whole run, before collection, when bpy cannot be imported."""
+    try:
+        import bpy  # noqa: F401
+    except Exception as exc:  # ImportError, or OSError for a missing shared library
+        raise pytest.UsageError(
+            f"bpy (Blender as a Python module) is a test dependency but `import bpy` fails in "
+            f"{sys.executable}: {exc}. Run `make setup` (installs bpy and the Debian libraries it loads); "
+            "the Blender tests are not skipped.") from None
 
 
 @pytest.fixture(scope="session")

@@ -15,7 +15,7 @@ import pytest
 
 from tests.addon.addon_helpers import domain_centre_world, fixed_shape_checkpoint, snapshot, write_photo
 
-bpy = pytest.importorskip("bpy")
+import bpy  # noqa: E402
 pytestmark = pytest.mark.bpy
 
 ADDON = "ddfho_addon"

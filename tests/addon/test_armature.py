@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-bpy = pytest.importorskip("bpy")
+import bpy  # noqa: E402
 from mathutils import Matrix  # noqa: E402
 
 from ddfho.geometry.blender_camera import opencv_from_blender_matrix_world  # noqa: E402

@@ -13,7 +13,7 @@ import pytest
 
 from tests.addon.addon_helpers import ROOT, fixed_shape_checkpoint, write_photo
 
-bpy = pytest.importorskip("bpy")
+import bpy  # noqa: E402
 pytestmark = pytest.mark.bpy
 
 HAND = {"global_orient": [0.3, -0.2, 0.1], "pose": [0.0] * 45, "transl": [0.02, 0.01, 0.5]}

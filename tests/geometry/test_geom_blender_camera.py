@@ -131,7 +131,7 @@ def _points_in_front(obj, n, seed):
 @pytest.mark.bpy
 @pytest.mark.parametrize("case", CASES, ids=[f"{c[0]}x{c[1]}-{c[2]}%-{c[3]}-asp{c[6]}:{c[7]}" for c in CASES])
 def test_projection_matches_blender(case):
-    bpy = pytest.importorskip("bpy")
+    import bpy
     scene, obj = _blender_setup(bpy, case)
     W = case[0] * case[2] // 100
     H = case[1] * case[2] // 100
@@ -182,7 +182,7 @@ def test_projection_matches_blender(case):
 def test_pixel_centres_match_a_cycles_render():
     """Rendering and K agree on where pixel centres are: the centroid of a rendered
     fronto-parallel emissive square is the projection of its centre (< 0.02 px)."""
-    bpy = pytest.importorskip("bpy")
+    import bpy
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     obj = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))

@@ -87,7 +87,7 @@ def test_bad_inputs_raise_one_line_errors():
 
 
 def test_custom_taus_and_torch_input():
-    torch = pytest.importorskip("torch")
+    import torch
     g = grid()
     r = evaluate_points(torch.as_tensor(g + [0.002, 0, 0]), g, taus=(0.001, 0.0025))
     assert r["f@1mm"] == 0.0 and r["f@2.5mm"] == 1.0

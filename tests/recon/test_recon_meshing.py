@@ -102,7 +102,7 @@ def test_points_from_ddf_numpy_and_torch():
     p = points_from_ddf(o, d, vis, dist)
     assert np.allclose(p, [[0, 0, 2], [0.5, 1, 0]])
     assert points_from_ddf(o, d, vis, dist, threshold=0.95).shape == (0, 3)
-    torch = pytest.importorskip("torch")
+    import torch
     t = torch.tensor(dist[:, 0], requires_grad=True)
     pt = points_from_ddf(torch.tensor(o)[None], torch.tensor(d)[None], torch.tensor(vis)[None], t[None])
     assert torch.allclose(pt, torch.tensor(p))

@@ -90,7 +90,7 @@ def test_importing_ddfho_render_does_not_import_bpy():
 
 @pytest.mark.bpy
 def test_render_is_reproducible_and_leaves_blender_empty():
-    bpy = pytest.importorskip("bpy")
+    import bpy
     from ddfho.render import render_sample
 
     hand = mesh_of(trimesh.creation.icosphere(2, 0.02), (-0.02, 0.0, 0.45))
@@ -109,7 +109,7 @@ def test_render_is_reproducible_and_leaves_blender_empty():
 
 @pytest.mark.bpy
 def test_device_choice():
-    bpy = pytest.importorskip("bpy")
+    import bpy
     from ddfho.render import select_device
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -130,7 +130,6 @@ def test_device_choice():
 def test_hand_is_lit_like_skin(posed_hand, seed):
     """Across draws (skin tone, lights), the hand is neither black nor blown out and
     keeps a skin hue (red over blue)."""
-    pytest.importorskip("bpy")
     from ddfho.render import render_sample
 
     K = np.array([[110.0, 0.0, 47.5], [0.0, 110.0, 47.5], [0.0, 0.0, 1.0]])

@@ -25,7 +25,6 @@ def _scene():
 
 
 def _render(app):
-    pytest.importorskip("bpy")
     from ddfho.render import render_sample
 
     hand, obj = _scene()

@@ -12,7 +12,6 @@ W = H = 128
 
 
 def _render(hand, obj, K, **kw):
-    pytest.importorskip("bpy")
     from ddfho.render import render_sample, sample_appearance
 
     app = sample_appearance(np.random.default_rng(kw.pop("seed", 0)))

@@ -12,6 +12,8 @@ from ddfho.errors import DdfhoError
 from ddfho.examples import FILES, example, export_example, list_examples
 from tests.fixed_models import fixed_checkpoint
 
+pytestmark = pytest.mark.bpy  # the train_data fixture renders with Blender
+
 
 @pytest.fixture(scope="module")
 def examples_root(train_data, tmp_path_factory):
