@@ -4,7 +4,7 @@ import numpy as np
 import torch
 import trimesh
 
-from ddfho.data.official import matrix_axis_angle, rigid
+from ddfho.data.official import rigid
 from ddfho.geometry.frames import hand_to_world
 
 
@@ -12,7 +12,8 @@ def make_scene(hand, W=96, H=96, f=150.0, seed=0):
     rng = np.random.default_rng(seed)
     pose = rng.normal(0, 0.15, 45)
     pose[2::3] = np.abs(pose[2::3]) + 0.3  # curl a little
-    go = matrix_axis_angle(trimesh.transformations.rotation_matrix(2.2 + 0.2 * seed, [1, 0.3, 0.2])[:3, :3])
+    axis = np.array([1, 0.3, 0.2]) / np.linalg.norm([1, 0.3, 0.2])
+    go = (2.2 + 0.2 * seed) * axis  # axis-angle, radians
     dt = hand.v_template.dtype
     with torch.no_grad():
         out = hand(pose=torch.as_tensor(pose, dtype=dt), vertices=False)

@@ -12,7 +12,8 @@ from conftest import small_config
 from data_scene import make_scene
 from ddfho.data import batch as B
 from ddfho.data.factory import build_dataset, detect_layout
-from ddfho.data.official import GL_TO_CV, matrix_axis_angle, pose_to_frame, rigid
+from ddfho.data.official import GL_TO_CV, pose_to_frame, rigid
+from ddfho.geometry.rotations_numpy import matrix_to_axis_angle as matrix_axis_angle
 from ddfho.hand.mirror import left_to_right_pose, mirror_image, mirror_intrinsics
 
 GT = dict(gt_rays=4000, gt_pairs=256)

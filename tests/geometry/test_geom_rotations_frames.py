@@ -2,11 +2,13 @@
 
 import math
 
+import numpy as np
 import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
 from ddfho.errors import DdfhoError
+from ddfho.geometry import rotations_numpy as nrot
 from ddfho.geometry import (
     CENTER_OFFSET,
     NORMALISED_SCALE,
@@ -130,3 +132,24 @@ def test_normalised_frame_round_trip_and_values():
     s = torch.rand(B, N, generator=gen, dtype=D)
     pts = x + s[..., None] * dn_dir
     assert torch.allclose(hand_to_normalised(pts, c), xn + hand_to_normalised_distance(s)[..., None] * dn_dir, atol=1e-12)
+
+
+def test_numpy_rotations_match_the_torch_ones():
+    """The torch-free single-rotation twin (used inside Blender and by the dataset
+    readers) agrees with the batched torch functions, near zero and at pi included."""
+    rng = np.random.default_rng(0)
+    for aa in [*rng.normal(size=(20, 3)), np.zeros(3), np.array([np.pi, 0, 0]), np.array([0, 1e-9, 0]),
+               np.array([3e-5, -2e-5, 1e-5])]:
+        mat = nrot.axis_angle_to_matrix(aa)
+        np.testing.assert_allclose(mat, axis_angle_to_matrix(torch.as_tensor(aa)).numpy(), atol=1e-12)
+        q = nrot.matrix_to_quaternion(mat)
+        np.testing.assert_allclose(q, matrix_to_quaternion(torch.as_tensor(mat)).numpy(), atol=1e-12)
+        np.testing.assert_allclose(nrot.quaternion_to_matrix(q), mat, atol=1e-12)
+        np.testing.assert_allclose(nrot.quaternion_to_matrix(nrot.axis_angle_to_quaternion(aa)), mat, atol=1e-12)
+        np.testing.assert_allclose(nrot.axis_angle_to_matrix(nrot.matrix_to_axis_angle(mat)), mat, atol=1e-12)
+        if np.linalg.norm(aa) < np.pi - 1e-6:
+            np.testing.assert_allclose(nrot.matrix_to_axis_angle(mat), aa, atol=1e-12)
+            np.testing.assert_allclose(nrot.quaternion_to_axis_angle(q),
+                                       quaternion_to_axis_angle(torch.as_tensor(q)).numpy(), atol=1e-12)
+    with pytest.raises(DdfhoError, match="zero length"):
+        nrot.quaternion_to_matrix(np.zeros(4))

@@ -10,7 +10,6 @@ import pytest
 import torch
 
 from ddfho.errors import DdfhoError
-from ddfho.geometry import rotations as trot
 from ddfho.geometry.blender_camera import opencv_from_blender_matrix_world
 from ddfho.hand import armature_pose as ap
 from ddfho.hand import skeleton
@@ -83,22 +82,6 @@ def model_joints(model, p) -> np.ndarray:
 def assert_same_pose(a, b, atol=1e-9):
     for k in ("global_orient", "pose", "transl"):
         np.testing.assert_allclose(a[k], b[k], atol=atol, err_msg=k)
-
-
-# ---------------------------------------------------------------- rotation helpers
-
-def test_rotation_helpers_match_torch_versions():
-    rng = np.random.default_rng(0)
-    for aa in [*rng.normal(size=(20, 3)), np.zeros(3), np.array([np.pi, 0, 0]), np.array([0, 1e-9, 0])]:
-        mat = ap.axis_angle_to_matrix(aa)
-        ref = trot.axis_angle_to_matrix(torch.as_tensor(aa)).numpy()
-        np.testing.assert_allclose(mat, ref, atol=1e-12)
-        q = ap.matrix_to_quaternion(mat)
-        np.testing.assert_allclose(ap.quaternion_to_matrix(q), mat, atol=1e-12)
-        np.testing.assert_allclose(ap.quaternion_to_matrix(ap.axis_angle_to_quaternion(aa)), mat, atol=1e-12)
-        np.testing.assert_allclose(ap.axis_angle_to_matrix(ap.matrix_to_axis_angle(mat)), mat, atol=1e-12)
-        if np.linalg.norm(aa) < np.pi - 1e-6:
-            np.testing.assert_allclose(ap.matrix_to_axis_angle(mat), aa, atol=1e-12)
 
 
 # ---------------------------------------------------------------- rig layout

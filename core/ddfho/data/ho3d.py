@@ -22,11 +22,12 @@ from pathlib import Path
 import numpy as np
 
 from ddfho.data.items import LAYOUTS_HELP, HandObjectDataset, Record
-from ddfho.data.official import (GL_TO_CV, axis_angle_matrix, find_image, find_mesh, load_pickle, need,
+from ddfho.data.official import (GL_TO_CV, find_image, find_mesh, flat_articulation, load_pickle, need,
                                  pose_to_frame, rest_root, rigid, split_48)
 from ddfho.data.synthetic import category_index, load_mesh
 from ddfho.data.transforms import load_rgb
 from ddfho.errors import DdfhoError
+from ddfho.geometry.rotations_numpy import axis_angle_to_matrix
 
 #: YCB objects of HO3D with a matching ddfho category.
 YCB_CATEGORIES = {
@@ -86,13 +87,12 @@ class HO3DDataset(HandObjectDataset):
         go_gl, pose = split_48(need(meta, "handPose", mpath))
         if go_gl is None:
             raise DdfhoError(f"{mpath}: handPose has 45 values; HO3D's handPose holds 48 (global + articulation)")
-        if not self.flat_hand_mean:
-            pose = pose + self.hand.hands_mean.double().numpy()
+        pose = flat_articulation(pose, self.hand, self.flat_hand_mean)
         betas = meta.get("handBeta")
         j0 = rest_root(self.hand, betas)
         F = rigid(GL_TO_CV, np.zeros(3))
         go, transl = pose_to_frame(go_gl, need(meta, "handTrans", mpath).reshape(3), j0, F)
-        o2gl = rigid(axis_angle_matrix(need(meta, "objRot", mpath).reshape(3)), need(meta, "objTrans", mpath))
+        o2gl = rigid(axis_angle_to_matrix(need(meta, "objRot", mpath).reshape(3)), need(meta, "objTrans", mpath))
         name = str(meta.get("objName"))
         roots = [r for r in (self.models_root, self.root / "models", self.root.parent / "models") if r is not None]
         mesh_path = find_mesh([r / name / "textured_simple.obj" for r in roots])

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ddfho.data.items import LAYOUTS_HELP, HandObjectDataset, Record
-from ddfho.data.official import find_image, find_mesh, split_48
+from ddfho.data.official import find_image, find_mesh, flat_articulation, split_48
 from ddfho.data.synthetic import category_index, load_mesh
 from ddfho.data.transforms import load_raw, load_rgb
 from ddfho.errors import DdfhoError
@@ -91,8 +91,7 @@ class MOWDataset(HandObjectDataset):
             s = float(np.asarray(e.get("s", 1.0)).reshape(-1)[0])
         except KeyError as exc:
             raise DdfhoError(f"{where} lacks {exc}; docs/datasets.md lists the keys the MOW reader needs") from None
-        if not self.flat_hand_mean:
-            pose = pose + self.hand.hands_mean.double().numpy()
+        pose = flat_articulation(pose, self.hand, self.flat_hand_mean)
         hs = float(np.asarray(e.get("hand_scale", 1.0)).reshape(-1)[0])
         if not hs > 0:
             raise DdfhoError(f"{where}: hand_scale must be positive, got {hs}")

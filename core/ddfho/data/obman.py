@@ -23,10 +23,12 @@ from pathlib import Path
 import numpy as np
 
 from ddfho.data.items import LAYOUTS_HELP, HandObjectDataset, Record
-from ddfho.data.official import GL_TO_CV, find_image, find_mesh, fit_global, load_pickle, need, split_48
+from ddfho.data.official import (GL_TO_CV, find_image, find_mesh, fit_global, flat_articulation, load_pickle, need,
+                                 split_48)
 from ddfho.data.synthetic import category_index, load_mesh
 from ddfho.data.transforms import load_raw, load_rgb
 from ddfho.errors import DdfhoError
+from ddfho.hand.mirror import left_to_right_pose, mirror_axis_angle, mirror_points
 
 OBMAN_K = np.array([[480.0, 0.0, 128.0], [0.0, 480.0, 128.0], [0.0, 0.0, 1.0]])
 OBMAN_OBJECT_LABEL = 100
@@ -91,15 +93,12 @@ class ObManDataset(HandObjectDataset):
             segm = segm[..., 2]  # OpenCV's first channel (BGR) is RGB's third
         mask = segm == OBMAN_OBJECT_LABEL
         go, pose = split_48(need(meta, "hand_pose", mpath))
-        if not self.flat_hand_mean:
-            pose = pose + self.hand.hands_mean.double().numpy()
+        pose = flat_articulation(pose, self.hand, self.flat_hand_mean)
         betas = meta.get("shape")
         kp = need(meta, "coords_3d", mpath).reshape(-1, 3) @ GL_TO_CV.T
         side = str(meta.get("side", "right"))
         if side == "left":  # fit the mirror image with the right model, then mirror the pose back
-            from ddfho.hand.mirror import left_to_right_pose
-
-            go, transl = fit_global(self.hand, pose * np.tile([1.0, -1.0, -1.0], 15), kp * [-1.0, 1.0, 1.0], betas)
+            go, transl = fit_global(self.hand, mirror_axis_angle(pose), mirror_points(kp), betas)
             go, _, transl = left_to_right_pose(go, pose, transl)
         else:
             go, transl = fit_global(self.hand, pose, kp, betas)

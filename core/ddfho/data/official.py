@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from ddfho.errors import DdfhoError
+from ddfho.geometry.rotations_numpy import axis_angle_to_matrix, matrix_to_axis_angle
 
 #: Blender / OpenGL camera axes -> OpenCV camera axes (a rotation by pi about x).
 GL_TO_CV = np.diag([1.0, -1.0, -1.0])
@@ -63,16 +64,14 @@ def rigid(R, t) -> np.ndarray:
     return T
 
 
-def axis_angle_matrix(aa) -> np.ndarray:
-    from ddfho.geometry.rotations import axis_angle_to_matrix
+def flat_articulation(pose, hand, flat_hand_mean: bool) -> np.ndarray:
+    """The 45-D articulation with zero = flat hand, as ddfho's hand model takes it.
 
-    return axis_angle_to_matrix(torch.as_tensor(np.asarray(aa, dtype=np.float64).reshape(3))).numpy()
-
-
-def matrix_axis_angle(R) -> np.ndarray:
-    from ddfho.geometry.rotations import matrix_to_axis_angle
-
-    return matrix_to_axis_angle(torch.as_tensor(np.asarray(R, dtype=np.float64))).numpy()
+    ``flat_hand_mean=False``: ``pose`` is relative to MANO's mean hand pose (MANO's own
+    default), so ``hand.hands_mean`` is added.
+    """
+    pose = np.asarray(pose, dtype=np.float64)
+    return pose if flat_hand_mean else pose + hand.hands_mean.double().numpy()
 
 
 def rest_root(hand, betas=None) -> np.ndarray:
@@ -89,9 +88,9 @@ def pose_to_frame(global_orient, transl, j0, T) -> tuple[np.ndarray, np.ndarray]
     ``t' = T_R (j0 + t) + T_t - j0``.
     """
     T = np.asarray(T, dtype=np.float64)
-    R = T[:3, :3] @ axis_angle_matrix(global_orient)
+    R = T[:3, :3] @ axis_angle_to_matrix(global_orient)
     t = T[:3, :3] @ (j0 + np.asarray(transl, dtype=np.float64)) + T[:3, 3] - j0
-    return matrix_axis_angle(R), t
+    return matrix_to_axis_angle(R), t
 
 
 def fit_global(hand, pose, keypoints_cam, betas=None) -> tuple[np.ndarray, np.ndarray]:
@@ -117,7 +116,7 @@ def fit_global(hand, pose, keypoints_cam, betas=None) -> tuple[np.ndarray, np.nd
     t_full = my - R @ mx  # x_cam = R x_h + t_full
     j0 = rest_root(hand, betas)
     transl = t_full - j0 + R @ j0
-    return matrix_axis_angle(R), transl
+    return matrix_to_axis_angle(R), transl
 
 
 def split_48(pose) -> tuple[np.ndarray | None, np.ndarray]:

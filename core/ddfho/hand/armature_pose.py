@@ -34,6 +34,10 @@ import numpy as np
 
 from ddfho.errors import DdfhoError
 from ddfho.geometry.blender_camera import finite_array, opencv_from_blender_matrix_world
+# Re-exported: the add-on and its tests call them as armature_pose.<name>.
+from ddfho.geometry.rotations_numpy import (  # noqa: F401
+    axis_angle_to_matrix, axis_angle_to_quaternion, matrix_to_axis_angle, matrix_to_quaternion,
+    quaternion_to_axis_angle, quaternion_to_matrix)
 from ddfho.hand import skeleton
 from ddfho.hand.template_skeleton import rest_extended_joints
 
@@ -48,87 +52,6 @@ ROOT_BONE: str = MANO_BONE_NAMES[0]
 _TIP_LENGTH = 0.01  # m, how far a tip bone reaches past the fingertip
 _SCALE_TOLERANCE = 0.01
 _IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
-
-
-# ---------------------------------------------------------------- rotation helpers
-# Single rotations; quaternions are (w, x, y, z) as in Blender.
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def axis_angle_to_matrix(aa) -> np.ndarray:
-    """Rodrigues: axis-angle (3,) radians -> rotation matrix (3, 3)."""
-    aa = np.asarray(aa, dtype=np.float64)
-    theta2 = float(aa @ aa)
-    if theta2 < 1e-16:  # series: exact to double precision at this size
-        a, b = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
-    else:
-        theta = np.sqrt(theta2)
-        a, b = np.sin(theta) / theta, (1.0 - np.cos(theta)) / theta2
-    k = _skew(aa)
-    return np.eye(3) + a * k + b * (k @ k)
-
-
-def quaternion_to_matrix(q) -> np.ndarray:
-    """Quaternion (4,) w, x, y, z (any non-zero length) -> rotation matrix (3, 3)."""
-    q = np.asarray(q, dtype=np.float64)
-    n = np.linalg.norm(q)
-    if not np.isfinite(n) or n < 1e-12:
-        raise DdfhoError(f"quaternion {q.tolist()} has zero length or is not finite; give a unit rotation")
-    w, x, y, z = q / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def matrix_to_quaternion(m) -> np.ndarray:
-    """Rotation matrix (3, 3) -> unit quaternion (4,) w, x, y, z with w >= 0 (Shepperd)."""
-    r = np.asarray(m, dtype=np.float64)
-    tr = np.trace(r)
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = [s / 4, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-        q = [(r[2, 1] - r[1, 2]) / s, s / 4, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
-    elif r[1, 1] > r[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-        q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, s / 4, (r[1, 2] + r[2, 1]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-        q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, s / 4]
-    q = np.asarray(q)
-    q = q / np.linalg.norm(q)
-    return -q if q[0] < 0 else q
-
-
-def quaternion_to_axis_angle(q) -> np.ndarray:
-    """Quaternion (4,) w, x, y, z -> axis-angle (3,), angle in [0, pi]."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q)
-    if q[0] < 0:
-        q = -q
-    v = q[1:]
-    n = np.linalg.norm(v)
-    if n < 1e-12:  # angle ~ 2 n / w; w ~ 1 here
-        return 2.0 * v / q[0]
-    return v * (2.0 * np.arctan2(n, q[0]) / n)
-
-
-def axis_angle_to_quaternion(aa) -> np.ndarray:
-    """Axis-angle (3,) radians -> unit quaternion (4,) w, x, y, z."""
-    aa = np.asarray(aa, dtype=np.float64)
-    theta = np.linalg.norm(aa)
-    half = 0.5 - theta * theta / 48.0 if theta < 1e-6 else np.sin(theta / 2) / theta
-    return np.concatenate([[np.cos(theta / 2)], aa * half])
-
-
-def matrix_to_axis_angle(m) -> np.ndarray:
-    """Rotation matrix (3, 3) -> axis-angle (3,), angle in [0, pi]."""
-    return quaternion_to_axis_angle(matrix_to_quaternion(m))
 
 
 # ---------------------------------------------------------------- rig layout
