@@ -158,6 +158,19 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_rays(args: argparse.Namespace) -> int:
+    from ddfho.ddf.dataset_rays import DEFAULT_ADD, parse_additions, update_dataset_rays
+
+    counts = parse_additions(args.add) if args.add else dict(DEFAULT_ADD)
+    report = update_dataset_rays(Path(args.dir), counts, splits=args.split or None, redo=args.redo, limit=args.limit,
+                                 progress=not args.quiet)
+    rates = ", ".join(f"{k} {v:.1%}" for k, v in report.hit_rate.items())
+    print(f"ddfho rays: {len(report.updated)} samples updated, {report.already_done} already had "
+          f"{', '.join(f'{k}={n}' for k, n in counts.items())}; {report.seconds:.1f} s"
+          + (f"; hit rates {rates}" if rates else ""))
+    return 0
+
+
 def _run_record(checkpoint: Path) -> dict:
     """What a run folder (RUN/checkpoints/X.pt) says about its training up to that
     checkpoint: wall seconds summed over its sittings (resumes)."""
@@ -274,6 +287,23 @@ def build_parser() -> argparse.ArgumentParser:
     preview.add_argument("--columns", type=int, default=6)
     preview.add_argument("--split", choices=("train", "val", "test"), help="only samples of this split")
     synth.set_defaults(func=_cmd_synth)
+
+    rays = sub.add_parser("rays", help="add ray kinds to a synthetic dataset's cached rays (no re-render; resumable)",
+                          description="Draw and cast more ray kinds (near_miss, offset_aimed, test_like, ...) for "
+                                      "the samples of a `ddfho synth` dataset from its stored objects, appending "
+                                      "them to each samples/<id>/rays.npz (rewritten atomically); the stored rays "
+                                      "stay as they are. Rerun the same command to resume. Train on them with "
+                                      "data.ray_mix (docs/ddf-rays.md).")
+    rays.add_argument("dir", metavar="DIR", help="dataset folder (ddfho synth --out DIR)")
+    rays.add_argument("--add", action="append", default=[], metavar="KIND=N",
+                      help="rays of a kind per sample (repeatable; default near_miss=12000, offset_aimed=12000, "
+                           "test_like=12000)")
+    rays.add_argument("--split", action="append", choices=("train", "val", "test"),
+                      help="only samples of this split (repeatable; default all)")
+    rays.add_argument("--redo", action="store_true", help="draw the kinds again even where they are stored")
+    rays.add_argument("--limit", type=int, help="only the first N samples")
+    rays.add_argument("--quiet", action="store_true", help="no progress bar")
+    rays.set_defaults(func=_cmd_rays)
 
     tr = sub.add_parser("train", help="train DDF-HO or the SDF baseline (checkpoints, --resume, torchrun)")
     tr.add_argument("--config", required=True, help="YAML config (configs/test.yaml, cpu.yaml, paper.yaml)")

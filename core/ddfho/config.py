@@ -53,6 +53,9 @@ class DataConfig:
     crop_jitter: float = 0.1  # random shift/scale of the crop (fraction of its side), training only
     color_jitter: float = 0.2  # brightness/contrast/saturation jitter, training only
     rays_per_object: int = 20000  # rays drawn per sample and step
+    # Shares of the stored ray kinds in those rays, kind name -> share (docs/ddf-rays.md), e.g.
+    # {uniform: 0.05, ..., near_miss: 0.2, test_like: 0.2}; None: the original kinds (a)-(d) as stored.
+    ray_mix: dict | None = None
     sym_pairs_per_object: int = 1024
 
 
@@ -113,8 +116,26 @@ class Config:
             raise DdfhoError(f"{source}: vis_head_layer and skip_layer must lie in 1..mlp_depth-1")
         if not 1 <= m.ihf_joints <= 16:
             raise DdfhoError(f"{source}: model.ihf_joints (K_3D) must be in 1..16")
+        if self.data.ray_mix is not None:
+            self._validate_ray_mix(source)
         if self.data.image_size % 32:
             raise DdfhoError(f"{source}: data.image_size must be a multiple of 32 (ResNet strides)")
+
+    def _validate_ray_mix(self, source: str) -> None:
+        from ddfho.ddf.rayset import TRAINING_KIND_NAMES  # numpy only
+
+        mix = self.data.ray_mix
+        if not isinstance(mix, dict) or not mix:
+            raise DdfhoError(f"{source}: data.ray_mix must map ray kinds to shares (e.g. {{near_miss: 0.2, ...}}), "
+                             f"got {mix!r}")
+        unknown = sorted(set(mix) - set(TRAINING_KIND_NAMES))
+        if unknown:
+            raise DdfhoError(f"{source}: data.ray_mix names unknown ray kinds {unknown}; "
+                             f"use {', '.join(TRAINING_KIND_NAMES)}")
+        bad = {k: v for k, v in mix.items() if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0}
+        if bad or sum(mix.values()) <= 0:
+            raise DdfhoError(f"{source}: data.ray_mix shares must be numbers >= 0 with a positive sum, got {mix}")
+        self.data.ray_mix = {k: float(v) for k, v in mix.items()}
 
 
 def _override_value(text: str):

@@ -328,7 +328,9 @@ class ItemBuilder:
         # ---- rays
         rays = self.gt_rays_for(rec, obj_to_n)
         R = int(cfg.rays_per_object)
-        idx = _subset(len(rays["origins"]), R, rng if train else None)
+        from ddfho.ddf.sampling import training_ray_indices
+
+        idx = training_ray_indices(rays["kind"], R, cfg.ray_mix, rng if train else None)  # data.ray_mix's kinds
         M = int(cfg.sym_pairs_per_object)
         item = {
             **inputs,

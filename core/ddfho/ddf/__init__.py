@@ -6,7 +6,10 @@ only, never by the object's pose or scale. See ``docs/ddf-rays.md``.
 
 - :mod:`~ddfho.ddf.casting`: :class:`RayCaster` (Embree through trimesh), first hit
   and distance per ray.
-- :mod:`~ddfho.ddf.sampling`: the training ray mix, ground truth, test-time rays.
+- :mod:`~ddfho.ddf.sampling`: the training ray mix (with near-miss and test-like
+  kinds), ground truth, test-time rays, the per-kind draws of a training step.
+- :mod:`~ddfho.ddf.dataset_rays`: more ray kinds for a synthetic dataset's cached
+  rays (``ddfho rays DIR``).
 - :mod:`~ddfho.ddf.symmetry`: planes across frames, mirrored ray sets.
 - :mod:`~ddfho.ddf.frames`: object meshes into the normalised frame, unit conversion.
 - :mod:`~ddfho.ddf.storage`: ``.npz`` ray files.
@@ -22,15 +25,19 @@ from ddfho.ddf.frames import (
 from ddfho.ddf.rayset import (
     KIND_AIMED,
     KIND_NAMES,
+    KIND_NEAR_MISS,
+    KIND_OFFSET_AIMED,
     KIND_SPHERE_AIMED,
     KIND_SPHERE_INWARD,
     KIND_TANGENT,
+    KIND_TEST_LIKE,
     KIND_UNIFORM,
     RaySet,
     cast_rayset,
 )
 from ddfho.ddf.sampling import (
     DEFAULT_MIX,
+    NEAR_MISS_MIX,
     generate_ground_truth,
     grid_query_rays,
     query_rays,
@@ -51,10 +58,14 @@ __all__ = [
     "FORMAT_VERSION",
     "KIND_AIMED",
     "KIND_NAMES",
+    "KIND_NEAR_MISS",
+    "KIND_OFFSET_AIMED",
     "KIND_SPHERE_AIMED",
     "KIND_SPHERE_INWARD",
     "KIND_TANGENT",
+    "KIND_TEST_LIKE",
     "KIND_UNIFORM",
+    "NEAR_MISS_MIX",
     "RayCaster",
     "RaySet",
     "cast_rayset",

@@ -23,8 +23,22 @@ KIND_TANGENT = 2
 KIND_SPHERE_AIMED = 3
 #: test-time only: origin on the bounding sphere, pointing into the ball (no mesh used).
 KIND_SPHERE_INWARD = 4
+#: near miss: a tangent ray shifted off the surface by a chosen offset along the normal,
+#: starting where it enters the ball (misses a convex object by exactly that offset).
+KIND_NEAR_MISS = 5
+#: origin on the bounding sphere, aimed at a surface point moved outward along its normal.
+KIND_OFFSET_AIMED = 6
+#: like the orthographic test grids: origin on the bounding sphere, direction -v for a
+#: view v uniform on the sphere, the ray uniform over the ball's silhouette disc (no mesh used).
+KIND_TEST_LIKE = 7
 
-KIND_NAMES = ("uniform", "aimed", "tangent", "sphere_aimed", "sphere_inward")
+KIND_NAMES = ("uniform", "aimed", "tangent", "sphere_aimed", "sphere_inward", "near_miss", "offset_aimed",
+              "test_like")
+#: The kinds of the original training mix (a)-(d), as every dataset made before the
+#: near-miss kinds stores them.
+ORIGINAL_KINDS = (KIND_UNIFORM, KIND_AIMED, KIND_TANGENT, KIND_SPHERE_AIMED)
+#: Kinds a training mix may name (all but the test-time ``sphere_inward``).
+TRAINING_KIND_NAMES = tuple(n for n in KIND_NAMES if n != "sphere_inward")
 
 
 @dataclass
@@ -34,7 +48,8 @@ class RaySet:
     Attributes:
         origins: (N, 3) float32 ray origins ``P``, normalised units.
         dirs: (N, 3) float32 unit directions ``theta``.
-        kind: (N,) uint8 ray kind (``KIND_*``; 0..3 training mix, 4 test-time).
+        kind: (N,) uint8 ray kind (``KIND_*``; 0..3 the original training mix, 4
+            test-time, 5..7 near-miss and test-like training kinds).
         hit: (N,) bool visibility ``xi`` (the ray meets the surface at some
             ``t >= t_min``), or None before casting.
         dist: (N,) float32 distance ``D`` from ``P`` to the first hit, normalised

@@ -7,7 +7,7 @@ pose or scale. (The public reference code built its evaluation rays from the
 ground-truth object's pose and scale, which leaks the answer into the query set;
 :func:`query_rays` and :func:`grid_query_rays` take no mesh at all.)
 
-Training mix (:func:`sample_training_rays`, per object, default 25 % each):
+Original training mix (:func:`sample_training_rays`, per object, default 25 % each):
 
 (a) ``KIND_UNIFORM``: origin uniform in the ball, direction uniform on the sphere.
 (b) ``KIND_AIMED``: origin uniform in the ball, aimed at a surface point plus a small
@@ -20,12 +20,33 @@ Training mix (:func:`sample_training_rays`, per object, default 25 % each):
 (d) ``KIND_SPHERE_AIMED``: origin uniform on the bounding sphere (radius
     ``domain_radius``), aimed at a jittered surface point.
 
+Kinds that look like the rays reconstruction asks (a ``mix`` given as a mapping of
+kind names to shares, e.g. :data:`NEAR_MISS_MIX`):
+
+- ``KIND_NEAR_MISS``: the tangent plane at a surface point ``p`` (inside the ball)
+  shifted outward by ``delta`` ~ U(``miss_offset``) (default 0..0.15 = 0..3 cm) along
+  the face normal; the ray runs through ``q = p + delta n`` along a random direction
+  of that plane, from where it enters the ball (:func:`near_miss_rays`). It misses a
+  convex object, passing it at exactly ``delta``; it teaches the halo around the
+  object to say "no hit".
+- ``KIND_OFFSET_AIMED``: origin uniform on the bounding sphere, aimed at ``q = p +
+  delta n`` (the same offsets): from the side the normal faces such a ray passes ``q``
+  and hits behind it, from elsewhere it hits before ``q``, and near the silhouette it
+  misses.
+- ``KIND_TEST_LIKE``: what the orthographic test grids (:func:`grid_query_rays`)
+  ask, drawn at random (:func:`test_like_rays`): a view ``v`` uniform on the sphere,
+  a point uniform in the ball's silhouette disc, origin on the bounding sphere,
+  direction ``-v``. No mesh used; its hit rate is the object's mean projected area
+  over the disc's.
+
 Surface points come from :func:`trimesh.sample.sample_surface` (area-weighted),
 seeded from ``rng``; everything is deterministic for a given ``rng`` state. Aimed
 rays (b, d) may target surface points outside the ball when the object extends
 beyond it; their origins are always in the ball. The rays are shuffled (so any
 prefix is a fair sample of the mix) and stored as float32; the ground truth is cast
-from the stored float32 rays.
+from the stored float32 rays. The kinds are drawn in their code order, and a kind
+with no rays draws nothing from ``rng``: a mapping that names only (a)-(d) gives the
+very rays of the equal 4-tuple.
 """
 
 from __future__ import annotations
@@ -38,10 +59,16 @@ import trimesh
 from ddfho.ddf.casting import RayCaster, check_mesh
 from ddfho.ddf.rayset import (
     KIND_AIMED,
+    KIND_NAMES,
+    KIND_NEAR_MISS,
+    KIND_OFFSET_AIMED,
     KIND_SPHERE_AIMED,
     KIND_SPHERE_INWARD,
     KIND_TANGENT,
+    KIND_TEST_LIKE,
     KIND_UNIFORM,
+    ORIGINAL_KINDS,
+    TRAINING_KIND_NAMES,
     RaySet,
     cast_rayset,
 )
@@ -49,6 +76,12 @@ from ddfho.errors import DdfhoError
 
 #: Default training mix: fractions of kinds (a), (b), (c), (d).
 DEFAULT_MIX = (0.25, 0.25, 0.25, 0.25)
+#: A mix with near-miss and test-like rays whose hit rate is near 50 % on hand-held
+#: objects (docs/ddf-rays.md has the measured rates); kind name -> share.
+NEAR_MISS_MIX = {"uniform": 0.05, "aimed": 0.1, "tangent": 0.15, "sphere_aimed": 0.15,
+                 "near_miss": 0.2, "offset_aimed": 0.15, "test_like": 0.2}
+#: Default offsets (normalised units, 0..0.15 = 0..3 cm) of the near-miss kinds.
+DEFAULT_MISS_OFFSET = (0.0, 0.15)
 #: Rays stored per object in the reference setup (20K of them drawn per step).
 DEFAULT_N = 48000
 
@@ -87,6 +120,32 @@ def split_counts(n: int, mix) -> np.ndarray:
     order = np.argsort(-(exact - counts), kind="stable")
     counts[order[:rest]] += 1
     return counts
+
+
+def mix_shares(mix) -> np.ndarray:
+    """A training mix as shares per kind code, (len(KIND_NAMES),) float64, not normalised.
+
+    ``mix`` is either the original 4-tuple of fractions of kinds (a)-(d) or a mapping
+    of kind names (:data:`~ddfho.ddf.rayset.TRAINING_KIND_NAMES`) to shares.
+    """
+    out = np.zeros(len(KIND_NAMES))
+    if isinstance(mix, dict):
+        unknown = sorted(set(mix) - set(TRAINING_KIND_NAMES))
+        if unknown:
+            raise DdfhoError(f"unknown ray kinds {unknown} in the mix; training kinds are {', '.join(TRAINING_KIND_NAMES)}")
+        for name, share in mix.items():
+            try:
+                out[KIND_NAMES.index(name)] = float(share)
+            except (TypeError, ValueError):
+                raise DdfhoError(f"the share of ray kind {name!r} must be a number, got {share!r}") from None
+    else:
+        w = np.ravel(np.asarray(mix, dtype=np.float64))
+        if len(w) != 4:
+            raise DdfhoError(f"mix needs 4 fractions (uniform, aimed, tangent, sphere_aimed), got {len(w)}")
+        out[list(ORIGINAL_KINDS)] = w
+    if not np.isfinite(out).all() or (out < 0).any() or out.sum() <= 0:
+        raise DdfhoError(f"mix must be non-negative fractions with a positive sum, got {mix}")
+    return out
 
 
 # ------------------------------------------------------------------ primitives
@@ -159,8 +218,9 @@ def _surface_points_in_ball(mesh, rng, n, radius, tries: int = 8):
     return p[:n], nrm[:n]
 
 
-def _tangent_rays(rng, points, normals, radius, max_tilt, distance_range):
-    n = len(points)
+def _random_tangents(rng, normals):
+    """(n, 3) unit directions uniform in the planes perpendicular to ``normals``."""
+    n = len(normals)
     u = uniform_directions(rng, n)
     t = u - np.einsum("ij,ij->i", u, normals)[:, None] * normals
     tn = np.linalg.norm(t, axis=1)
@@ -169,16 +229,83 @@ def _tangent_rays(rng, points, normals, radius, max_tilt, distance_range):
         alt = np.cross(normals[bad], np.where(np.abs(normals[bad, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
         t[bad] = alt
         tn[bad] = np.linalg.norm(alt, axis=1)
-    t /= tn[:, None]
+    return t / tn[:, None]
+
+
+def _back_to_sphere(points, dirs, radius):
+    """Distance ``s >= 0`` with ``|points - s dirs| = radius`` (``points`` inside the ball):
+    how far back along the ray its origin may start."""
+    pd = np.einsum("ij,ij->i", points, dirs)
+    pp = np.einsum("ij,ij->i", points, points)
+    return pd + np.sqrt(np.maximum(pd * pd - pp + radius * radius, 0.0))
+
+
+def _tangent_rays(rng, points, normals, radius, max_tilt, distance_range):
+    n = len(points)
+    t = _random_tangents(rng, normals)
     beta = rng.uniform(-max_tilt, max_tilt, n)
     d = _unit(np.cos(beta)[:, None] * t + np.sin(beta)[:, None] * normals)
     s = rng.uniform(distance_range[0], distance_range[1], n)
     # keep the origin p - s d inside the ball: s <= s_exit (p is inside the ball)
-    pd = np.einsum("ij,ij->i", points, d)
-    pp = np.einsum("ij,ij->i", points, points)
-    s_exit = pd + np.sqrt(np.maximum(pd * pd - pp + radius * radius, 0.0))
+    s_exit = _back_to_sphere(points, d, radius)
     s = np.minimum(s, np.maximum(s_exit, 0.0) * (1.0 - 1e-6))
     return points - s[:, None] * d, d
+
+
+def near_miss_rays(rng: np.random.Generator, points: np.ndarray, normals: np.ndarray, offsets: np.ndarray,
+                   radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Tangent rays shifted off the surface (kind ``near_miss``).
+
+    Args:
+        rng: draws the direction in each tangent plane.
+        points: (n, 3) surface points inside the ball, normalised units.
+        normals: (n, 3) their unit outward normals.
+        offsets: (n,) shift ``delta >= 0`` along the normal, normalised units; clipped
+            where ``p + delta n`` would leave the ball.
+        radius: the domain ball's radius.
+
+    Returns:
+        origins (n, 3) on the bounding sphere and unit dirs (n, 3), float64: the ray
+        through ``q = p + delta n`` perpendicular to ``n``, starting where it enters
+        the ball. Against a convex object (which lies on one side of its tangent
+        planes) it misses, and its closest approach to the surface is ``delta``.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    nrm = _unit(np.asarray(normals, dtype=np.float64).reshape(-1, 3))
+    delta = np.asarray(offsets, dtype=np.float64).reshape(-1)
+    if len(delta) != len(p) or len(nrm) != len(p):
+        raise DdfhoError(f"near_miss_rays needs as many points, normals and offsets, got {len(p)}, {len(nrm)}, "
+                         f"{len(delta)}")
+    if (delta < 0).any() or not np.isfinite(delta).all():
+        raise DdfhoError("near-miss offsets must be finite and >= 0 (outward along the normal)")
+    # the largest delta keeping q inside the ball: |p + delta n| <= radius (1 - 1e-6)
+    pn = np.einsum("ij,ij->i", p, nrm)
+    r_in = radius * (1.0 - 1e-6)
+    delta_max = -pn + np.sqrt(np.maximum(pn * pn - np.einsum("ij,ij->i", p, p) + r_in * r_in, 0.0))
+    q = p + np.minimum(delta, np.maximum(delta_max, 0.0))[:, None] * nrm
+    d = _random_tangents(rng, nrm)
+    return q - _back_to_sphere(q, d, radius)[:, None] * d, d
+
+
+def grid_like_rays(rng: np.random.Generator, n: int, radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Rays drawn like the orthographic test grids (kind ``test_like``), no mesh used.
+
+    A view ``v`` uniform on the sphere and a point uniform in the silhouette disc of
+    the ball seen along ``v``; the ray starts on the bounding sphere and runs along
+    ``-v``: (n, 3) origins and (n, 3) unit dirs, float64. Against an object inside the
+    ball its hit rate is the object's mean projected area over ``pi radius^2`` (a
+    ball of radius ``r`` anywhere inside: ``(r / radius)^2``).
+    """
+    v = uniform_directions(rng, n)
+    helper = np.where(np.abs(v[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    a = _unit(np.cross(v, helper))
+    b = np.cross(v, a)
+    rho = np.sqrt(rng.random(n))
+    phi = rng.uniform(0.0, 2.0 * np.pi, n)
+    u, w = rho * np.cos(phi), rho * np.sin(phi)
+    h = np.sqrt(np.maximum(1.0 - u * u - w * w, 0.0))
+    o = radius * (u[:, None] * a + w[:, None] * b + h[:, None] * v)
+    return o, -v
 
 
 def _finish(origins_list, dirs_list, kinds_list, rng, radius, shuffle: bool) -> RaySet:
@@ -202,6 +329,7 @@ def sample_training_rays(
     max_tilt: float = np.deg2rad(10.0),
     tangent_distance: tuple[float, float] = (0.02, 0.5),
     shuffle: bool = True,
+    miss_offset: tuple[float, float] = DEFAULT_MISS_OFFSET,
 ) -> RaySet:
     """The training ray mix for one object (no ground truth yet; see :func:`generate_ground_truth`).
 
@@ -210,13 +338,17 @@ def sample_training_rays(
         rng: numpy Generator; the result is a deterministic function of its state.
         n: total number of rays.
         mix: fractions of kinds (a) uniform, (b) aimed from the ball, (c) near-tangent,
-            (d) aimed from the sphere; normalised to sum 1, split by largest remainder.
+            (d) aimed from the sphere, or a mapping of kind names to shares (any of
+            :data:`~ddfho.ddf.rayset.TRAINING_KIND_NAMES`, e.g. :data:`NEAR_MISS_MIX`);
+            normalised to sum 1, split by largest remainder.
         domain_radius: ball radius, normalised units (1.0 = 0.2 m around ``c``).
         aim_jitter: std of the isotropic jitter added to aimed-at surface points.
         max_tilt: largest tilt (radians) of tangent rays out of the tangent plane.
         tangent_distance: (min, max) of the distance ``s`` from the origin to the
             surface point for tangent rays (clipped to stay in the ball).
         shuffle: shuffle the rays (default); otherwise they come grouped by kind.
+        miss_offset: (min, max) of the outward offset ``delta`` of the near-miss and
+            offset-aimed kinds, normalised units (default 0..0.15 = 0..3 cm).
 
     Returns:
         :class:`RaySet` with origins, dirs, kind (hit/dist None).
@@ -225,15 +357,16 @@ def sample_training_rays(
     rng = _check_rng(rng)
     n = _check_count(n)
     radius = _check_radius(domain_radius)
-    mix = tuple(np.ravel(np.asarray(mix, dtype=np.float64)))
-    if len(mix) != 4:
-        raise DdfhoError(f"mix needs 4 fractions (uniform, aimed, tangent, sphere_aimed), got {len(mix)}")
+    shares = mix_shares(mix)
     if not (np.isfinite(aim_jitter) and aim_jitter >= 0):
         raise DdfhoError(f"aim_jitter must be >= 0, got {aim_jitter}")
     lo, hi = (float(x) for x in tangent_distance)
     if not (0 <= lo <= hi and np.isfinite(hi)):
         raise DdfhoError(f"tangent_distance must be (min, max) with 0 <= min <= max, got {tangent_distance}")
-    na, nb, nc, nd = (int(c) for c in split_counts(n, mix))
+    mlo, mhi = (float(x) for x in miss_offset)
+    if not (0 <= mlo <= mhi and np.isfinite(mhi)):
+        raise DdfhoError(f"miss_offset must be (min, max) with 0 <= min <= max, got {miss_offset}")
+    counts = [int(c) for c in split_counts(n, shares)]
 
     origins, dirs, kinds = [], [], []
 
@@ -242,20 +375,38 @@ def sample_training_rays(
         dirs.append(d)
         kinds.append(np.full(len(o), kind, dtype=np.uint8))
 
+    def jittered_surface(m):
+        p, _ = surface_points(mesh, rng, m)
+        return p + aim_jitter * rng.standard_normal(p.shape)
+
+    # the original four kinds draw even when empty (as they always did: same rays for the same rng)
+    na, nb, nc, nd = (counts[k] for k in ORIGINAL_KINDS)
     # (a) uniform
     add(uniform_ball(rng, na, radius), uniform_directions(rng, na), KIND_UNIFORM)
     # (b) from inside the ball, aimed at surface points
     ob = uniform_ball(rng, nb, radius)
-    pb, _ = surface_points(mesh, rng, nb)
-    add(ob, _aim(rng, ob, pb + aim_jitter * rng.standard_normal(pb.shape)), KIND_AIMED)
+    add(ob, _aim(rng, ob, jittered_surface(nb)), KIND_AIMED)
     # (c) near-tangent at surface points inside the ball
     pc, nrm = _surface_points_in_ball(mesh, rng, nc, radius)
     oc, dc = _tangent_rays(rng, pc, nrm, radius, float(max_tilt), (lo, hi))
     add(oc, dc, KIND_TANGENT)
     # (d) from the bounding sphere, aimed at surface points
     od = uniform_directions(rng, nd) * radius
-    pd, _ = surface_points(mesh, rng, nd)
-    add(od, _aim(rng, od, pd + aim_jitter * rng.standard_normal(pd.shape)), KIND_SPHERE_AIMED)
+    add(od, _aim(rng, od, jittered_surface(nd)), KIND_SPHERE_AIMED)
+    # near miss: tangent planes shifted outward, from the sphere
+    if counts[KIND_NEAR_MISS]:
+        m = counts[KIND_NEAR_MISS]
+        p, nrm = _surface_points_in_ball(mesh, rng, m, radius)
+        add(*near_miss_rays(rng, p, nrm, rng.uniform(mlo, mhi, m), radius), KIND_NEAR_MISS)
+    # aimed from the sphere at points offset outward along the normal
+    if counts[KIND_OFFSET_AIMED]:
+        m = counts[KIND_OFFSET_AIMED]
+        o = uniform_directions(rng, m) * radius
+        p, nrm = surface_points(mesh, rng, m)
+        add(o, _aim(rng, o, p + rng.uniform(mlo, mhi, m)[:, None] * nrm), KIND_OFFSET_AIMED)
+    # like the test grids (no mesh)
+    if counts[KIND_TEST_LIKE]:
+        add(*grid_like_rays(rng, counts[KIND_TEST_LIKE], radius), KIND_TEST_LIKE)
 
     return _finish(origins, dirs, kinds, rng, radius, shuffle)
 
@@ -341,3 +492,44 @@ def grid_query_rays(views: int, resolution: int, domain_radius: float = 1.0) -> 
     d = np.broadcast_to(-v[:, None, :], o.shape)
     o, d = o.reshape(-1, 3), d.reshape(-1, 3)
     return _finish([o], [d], [np.full(len(o), KIND_SPHERE_INWARD, np.uint8)], None, radius, False)
+
+
+def training_ray_indices(kind: np.ndarray, n: int, mix=None, rng: np.random.Generator | None = None) -> np.ndarray:
+    """Which ``n`` of a sample's stored rays (their ``kind`` codes, (N,) uint8) a step uses.
+
+    ``mix`` None: the rays of the original kinds (a)-(d) as stored (a file made before
+    the near-miss kinds holds only those, so the draws are the very ones of earlier
+    versions); random without replacement when ``rng`` is given (with replacement only
+    when too few), else the first ``n`` (the stored rays are shuffled, so a prefix is a
+    fair sample). ``mix`` a mapping of kind names to shares (``data.ray_mix``): per kind
+    ``split_counts(n, shares)`` rays, drawn the same way from the rays of that kind.
+
+    Returns:
+        (n,) int64 indices into the stored rays.
+    """
+    kind = np.asarray(kind)
+    n = _check_count(n)
+    if len(kind) == 0:
+        raise DdfhoError("a sample has no ground-truth rays; re-create it")
+
+    def pick(pool: np.ndarray, m: int) -> np.ndarray:
+        if rng is not None:
+            return pool[rng.choice(len(pool), size=m, replace=len(pool) < m)]
+        return pool[np.arange(m) % len(pool)]
+
+    if mix is None:
+        original = np.isin(kind, ORIGINAL_KINDS)
+        pool = np.arange(len(kind)) if original.all() else np.flatnonzero(original)
+        if len(pool) == 0:
+            raise DdfhoError("a sample has none of the original ray kinds (uniform, aimed, tangent, sphere_aimed); "
+                             "set data.ray_mix to the kinds it stores")
+        return pick(pool, n)
+    counts = split_counts(n, mix_shares(mix))
+    out = []
+    for code in np.flatnonzero(counts):
+        pool = np.flatnonzero(kind == code)
+        if len(pool) == 0:
+            raise DdfhoError(f"a sample stores no '{KIND_NAMES[code]}' rays but data.ray_mix asks for them; add them "
+                             f"with `ddfho rays DIR --add {KIND_NAMES[code]}=12000` (no re-render)")
+        out.append(pick(pool, int(counts[code])))
+    return np.concatenate(out).astype(np.int64)
