@@ -52,6 +52,20 @@ def _cmd_hand_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_hand_detect(args: argparse.Namespace) -> int:
+    from ddfho.handpose.detect import parse_hand_box  # mediapipe is imported only when detecting
+    from ddfho.handpose.photo import detect_photo
+
+    box = parse_hand_box(args.hand_box) if args.hand_box else None
+    rec = detect_photo(args.image, args.camera, side=args.side, hand_box=box, focal=args.focal, output=args.output,
+                       overlay=args.overlay)
+    d = rec["detector"]
+    print(f"wrote {args.output}: {rec['side']} hand, confidence {rec['confidence']:.2f} ({d['stage']}, "
+          f"{d['landmarker_calls']} landmarker calls), fit {d['reprojection_px']:.1f} px from the landmarks; "
+          f"K from {d['K_source']} (f = {rec['K'][0][0]:.1f} px)" + (f"; overlay {args.overlay}" if args.overlay else ""))
+    return 0
+
+
 def _resolution(text: str) -> tuple[int, int]:
     try:
         if "x" in text:
@@ -149,9 +163,9 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
         args.image, args.hand, args.camera = ex.image, ex.hand, ex.camera
         print(f"example {ex.name}: {ex.info.get('category', '?')} (true object: {ex.ground_truth})")
     else:
-        missing = [f"--{k}" for k in ("image", "hand", "camera") if not getattr(args, k)]
-        if missing:
-            raise DdfhoError(f"missing {', '.join(missing)}: give an image, a hand pose and a camera, or --example NAME")
+        if not args.image:  # without --hand the hand is detected, without --camera K is guessed (docs/handpose.md)
+            raise DdfhoError("missing --image: give an image (with --hand and --camera when you have them), "
+                             "or --example NAME")
     path = reconstruct_photo(args.image, args.hand, args.camera, args.checkpoint, args.output, frame=args.frame,
                              quality=args.quality, device=args.device, mano=args.mano, progress=not args.quiet)
     print(f"wrote {path}")
@@ -245,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     minfo.add_argument("checkpoint", nargs="?", help="default: the installed default model")
     minfo.set_defaults(func=_cmd_model_info)
 
-    hand = sub.add_parser("hand", help="the hand model: export posed hand meshes")
+    hand = sub.add_parser("hand", help="the hand model: export posed hand meshes, detect a hand pose in a photo")
     hand_sub = hand.add_subparsers(dest="hand_command", metavar="ACTION", required=True)
     export = hand_sub.add_parser("export", help="write a posed hand mesh (obj, ply, stl, glb)")
     src = export.add_mutually_exclusive_group()
@@ -256,6 +270,16 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--mano", metavar="PKL", help="use an official MANO_RIGHT.pkl instead of the open hand")
     export.add_argument("-o", "--output", required=True, help="output mesh file")
     export.set_defaults(func=_cmd_hand_export)
+    detect = hand_sub.add_parser("detect", help="detect and fit the hand pose in a photo (MediaPipe; docs/handpose.md)")
+    detect.add_argument("--image", required=True, help="the photo")
+    detect.add_argument("--camera", metavar="C.json", help='{"K": 3x3} (default: --focal, the EXIF focal length, '
+                                                          'or a 65 degree field of view)')
+    detect.add_argument("--focal", type=float, metavar="F", help="focal length in pixels (instead of --camera)")
+    detect.add_argument("--side", choices=("right", "left"), help="which hand (default: as the detector sees it)")
+    detect.add_argument("--hand-box", metavar="X0,Y0,X1,Y1", help="rough box around the hand, pixels")
+    detect.add_argument("-o", "--output", required=True, help="hand pose JSON (for ddfho reconstruct --hand)")
+    detect.add_argument("--overlay", metavar="PNG", help="also draw the fitted hand over the photo")
+    detect.set_defaults(func=_cmd_hand_detect)
 
     synth = sub.add_parser("synth", help="render a synthetic ObMan-like dataset with Blender (resumable)",
                            description="Render samples 0..N-1 into --out; rerun the same command to resume. "
@@ -336,7 +360,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     rc = sub.add_parser("reconstruct", help="reconstruct the held object from an image, a hand pose and a camera")
     rc.add_argument("--image")
-    rc.add_argument("--hand", metavar="H.json", help="hand pose (docs/conventions.md)")
+    rc.add_argument("--hand", metavar="H.json", help="hand pose (docs/conventions.md); default: detect it in "
+                                                     "the image (ddfho hand detect)")
     rc.add_argument("--camera", metavar="C.json", help='{"K": 3x3} or fx, fy, cx, cy')
     rc.add_argument("--example", metavar="NAME", help="a shipped sample input (or an example folder) instead of "
                                                       "--image/--hand/--camera")

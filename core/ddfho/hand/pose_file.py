@@ -17,6 +17,8 @@ import numpy as np
 from ddfho.errors import DdfhoError
 
 _KEYS = {"pose", "global_orient", "transl", "betas", "side"}
+#: Entries a detected pose file (``ddfho hand detect``, docs/handpose.md) adds; read past.
+_INFO_KEYS = {"keypoints_3d", "keypoints_2d", "confidence", "K", "detector"}
 
 
 def read_json_object(path: str | Path, what: str) -> dict:
@@ -46,7 +48,7 @@ def pose_from_dict(data, where: str = "hand pose") -> dict:
     if "pose" not in data:
         raise DdfhoError(f"{where} needs a 'pose' entry (45 numbers) and optional 'global_orient', "
                          "'transl' (3 numbers each), 'betas' and 'side' ('right' or 'left')")
-    unknown = set(data) - _KEYS
+    unknown = set(data) - _KEYS - _INFO_KEYS
     if unknown:
         raise DdfhoError(f"{where} has unknown entries {sorted(unknown)}; allowed: "
                          f"{', '.join(sorted(_KEYS))}")

@@ -78,7 +78,7 @@ def reconstruct_photo(image, hand_json, camera_json, checkpoint, output, frame: 
     """Read an image, a hand JSON and a camera JSON, write the mesh file ``output``
     (format from its suffix); ``checkpoint`` None = the default model."""
     from ddfho.data.transforms import load_rgb
-    from ddfho.hand.pose_file import read_pose_file
+    from ddfho.hand.pose_file import pose_from_dict, read_pose_file
     from ddfho.io_utils import write_mesh
     from ddfho.recon.inputs import read_camera
 
@@ -96,8 +96,14 @@ def reconstruct_photo(image, hand_json, camera_json, checkpoint, output, frame: 
 
     report_stage(report, "reading inputs")
     img = load_rgb(image)
-    K = read_camera(Path(camera_json), img.shape[1], img.shape[0])
-    pose = read_pose_file(hand_json)
+    if hand_json is None or camera_json is None:  # detect the hand and/or find K (ddfho.handpose, docs/handpose.md)
+        from ddfho.handpose.photo import photo_camera_or_pose_k, pose_record
+
+        K = photo_camera_or_pose_k(image, img.shape[1], img.shape[0], camera_json, hand_json)
+        pose = read_pose_file(hand_json) if hand_json else pose_from_dict(pose_record(img, K), "detected hand")
+    else:
+        K = read_camera(Path(camera_json), img.shape[1], img.shape[0])
+        pose = read_pose_file(hand_json)
     verts, faces = reconstruct_mesh(img, K, pose, checkpoint, quality=quality, device=device, frame=frame, mano=mano,
                                     report=report)
     report_stage(report, "writing mesh")

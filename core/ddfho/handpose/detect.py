@@ -1,0 +1,196 @@
+"""The detector chain: find one hand's 21 landmarks in a photo, stage by stage.
+
+MediaPipe's first stage, the palm detector, fails on gripping, occluded hands, while
+its landmark stage works on a crop centred on the hand at about the right scale.  So:
+
+1. ``whole image``: the landmarker on the whole photo;
+2. ``crop search`` (when 1 finds nothing): square windows at several scales over the
+   photo, each resized to :data:`CROP_SIZE` pixels; the best-scoring hand wins;
+3. ``hand box`` (when the user gives a rough box, tried first): square crops around
+   the box at a few margins.
+
+Whatever stage finds the hand, a final ``recentre`` pass crops around the found
+landmarks (twice their extent) and keeps that result when it finds the hand again:
+the landmark model is most accurate on such a crop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from PIL import Image
+
+from ddfho.errors import DdfhoError
+from ddfho.handpose.landmarker import Landmarker, RawHand
+
+STAGES = ("hand box", "whole image", "crop search")
+
+#: Side (pixels) every crop is resized to before the landmarker sees it.
+CROP_SIZE = 256
+#: Crop-search window sides as fractions of the photo's shorter side; stride = half a window.
+SEARCH_SCALES = (1.0, 0.75, 0.5, 0.35)
+#: Margins (crop side / box side) tried around a user's hand box.
+BOX_MARGINS = (1.5, 2.0, 1.2, 2.6)
+#: Smallest hand (landmark box diagonal, pixels) whose pose is worth fitting.
+MIN_HAND_PX = 40.0
+#: A photo whose pixel values have less spread than this (0-255 scale) is blank.
+BLANK_STD = 2.0
+
+
+@dataclass
+class Detection:
+    """One hand found in the photo.
+
+    keypoints_2d: (21, 2) pixels in the photo (ddfho pixel convention).
+    world: (21, 3) MediaPipe world landmarks (metres, camera axes, around the hand centre).
+    side: "right" | "left" as seen; score: the detector's confidence in [0, 1].
+    stage: which stage of :data:`STAGES` found it; crop: the crop (x0, y0, x1, y1)
+    the landmarks came from, in photo pixels (the whole photo for "whole image").
+    tried: how many landmarker calls it took.
+    """
+
+    keypoints_2d: np.ndarray
+    world: np.ndarray
+    side: str
+    score: float
+    stage: str
+    crop: tuple[float, float, float, float]
+    tried: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def size_px(self) -> float:
+        """Diagonal of the landmarks' bounding box, pixels."""
+        return float(np.linalg.norm(self.keypoints_2d.max(0) - self.keypoints_2d.min(0)))
+
+
+def parse_hand_box(text: str) -> tuple[float, float, float, float]:
+    """``"x0,y0,x1,y1"`` (pixels) -> a box; one-line error when malformed."""
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 4 or not (vals[2] > vals[0] and vals[3] > vals[1]):
+        raise DdfhoError(f"--hand-box {text!r}: give x0,y0,x1,y1 in pixels with x1 > x0 and y1 > y0")
+    return vals  # type: ignore[return-value]
+
+
+def _crop(image: np.ndarray, box) -> np.ndarray:
+    """The square ``box`` (x0, y0, x1, y1 in pixel-edge coordinates; may leave the photo,
+    padded black) resized to CROP_SIZE."""
+    return np.asarray(Image.fromarray(image).crop(tuple(int(round(v)) for v in box))
+                      .resize((CROP_SIZE, CROP_SIZE), Image.BICUBIC))
+
+
+def _square(cx: float, cy: float, side: float) -> tuple[float, float, float, float]:
+    """Integer-edged square of about ``side`` px centred at pixel (cx, cy)."""
+    x0, y0 = round(cx + 0.5 - side / 2), round(cy + 0.5 - side / 2)
+    s = max(1, round(side))
+    return (x0, y0, x0 + s, y0 + s)
+
+
+def _size(hand: RawHand) -> float:
+    """Diagonal (pixels) of a hand's landmark box."""
+    return float(np.linalg.norm(hand.keypoints_2d.max(0) - hand.keypoints_2d.min(0)))
+
+
+def _in_crop(hand: RawHand, box) -> RawHand:
+    """A hand found in a crop, moved to photo pixels."""
+    scale = (box[2] - box[0]) / CROP_SIZE
+    uv = (hand.keypoints_2d + 0.5) * scale + np.array(box[:2]) - 0.5
+    return RawHand(uv, hand.world, hand.side, hand.score)
+
+
+class HandDetector:
+    """The chain of :data:`STAGES`; ``detect(image, side=None, hand_box=None)``."""
+
+    def __init__(self, landmarker: Landmarker | None = None):
+        self.landmarker = landmarker or Landmarker()
+
+    def _run(self, image, box, side, stage) -> tuple[Detection | None, int]:
+        crop = image if box is None else _crop(image, box)
+        hands = [h if box is None else _in_crop(h, box) for h in self.landmarker.detect(crop)]
+        if side is not None:
+            hands = [h for h in hands if h.side == side]
+        small = [h for h in hands if _size(h) < MIN_HAND_PX]
+        if small:
+            self._smallest = max([self._smallest, *(_size(h) for h in small)])
+        hands = [h for h in hands if _size(h) >= MIN_HAND_PX]
+        if not hands:
+            return None, 1
+        best = max(hands, key=lambda h: h.score)
+        full = (0.0, 0.0, float(image.shape[1]), float(image.shape[0]))
+        return Detection(best.keypoints_2d, best.world, best.side, best.score, stage, box or full), 1
+
+    def detect(self, image: np.ndarray, side: str | None = None, hand_box=None) -> Detection:
+        """The most confident hand of ``side`` (None: either) in an (H, W, 3) uint8 photo.
+
+        Raises DdfhoError when the photo is blank, no hand is found, or the hand is
+        smaller than :data:`MIN_HAND_PX`.
+        """
+        if image.ndim != 3 or image.shape[2] < 3:
+            raise DdfhoError(f"expected an RGB photo, got an array of shape {image.shape}")
+        image = np.ascontiguousarray(image[..., :3])
+        if float(image.std()) < BLANK_STD:
+            raise DdfhoError("the photo is blank (one flat colour): there is no hand to detect; pass a photo "
+                             "showing the hand")
+        tried = 0
+        found = None
+        self._smallest = 0.0
+        if hand_box is not None:
+            x0, y0, x1, y1 = hand_box
+            for margin in BOX_MARGINS:
+                found, n = self._run(image, _square((x0 + x1) / 2 - 0.5, (y0 + y1) / 2 - 0.5,
+                                                    margin * max(x1 - x0, y1 - y0)), side, "hand box")
+                tried += n
+                if found:
+                    break
+        if found is None:
+            found, n = self._run(image, None, side, "whole image")
+            tried += n
+        if found is None:
+            found, n = self._search(image, side)
+            tried += n
+        if found is None and self._smallest > 0:
+            raise DdfhoError(f"the only hand found is {self._smallest:.0f} px across; at least {MIN_HAND_PX:.0f} px "
+                             "are needed for its pose: use a photo where the hand is larger, or crop it")
+        if found is None:
+            which = f"{side} hand" if side else "hand"
+            hint = "" if hand_box is not None else " or give a rough box around it (--hand-box x0,y0,x1,y1)"
+            raise DdfhoError(f"no {which} found in the photo (tried {tried} crops); check the photo shows the "
+                             f"{which}{' (or change --side)' if side else ''}{hint}")
+        found.tried = tried
+        return self._recentre(image, found)
+
+    def _search(self, image, side) -> tuple[Detection | None, int]:
+        h, w = image.shape[:2]
+        tried = 0
+        for frac in SEARCH_SCALES:
+            side_px = frac * min(h, w)
+            if side_px < MIN_HAND_PX:
+                break
+            best = None
+            nx = max(1, int(np.ceil((w - side_px) / (side_px / 2))) + 1)
+            ny = max(1, int(np.ceil((h - side_px) / (side_px / 2))) + 1)
+            for cy in np.linspace(side_px / 2, h - side_px / 2, ny) - 0.5:
+                for cx in np.linspace(side_px / 2, w - side_px / 2, nx) - 0.5:
+                    got, n = self._run(image, _square(cx, cy, side_px), side, "crop search")
+                    tried += n
+                    if got and (best is None or got.score > best.score):
+                        best = got
+            if best is not None:
+                return best, tried
+        return None, tried
+
+    def _recentre(self, image, found: Detection) -> Detection:
+        lo, hi = found.keypoints_2d.min(0), found.keypoints_2d.max(0)
+        c = (lo + hi) / 2
+        box = _square(c[0], c[1], 2.0 * float((hi - lo).max()))
+        again, _ = self._run(image, box, found.side, found.stage)
+        found.tried += 1
+        if again is None:
+            found.notes.append("the re-centred crop found no hand; kept the first landmarks")
+            return found
+        again.tried = found.tried
+        return again
