@@ -27,11 +27,14 @@ byte).  A file that is missing, truncated or not an image raises
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from ddfho.errors import DdfhoError
+
+if TYPE_CHECKING:  # image loading is torch-free: the worker and the CLI read photos before torch is needed
+    import torch
 
 
 def _open(path):

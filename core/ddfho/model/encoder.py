@@ -15,10 +15,10 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
-import torchvision
 from torch import nn
 
 from ddfho.errors import DdfhoError
+from ddfho.model.resnet import resnet
 
 #: Output channels of each pyramid level of ResNet18/34 (stem, layer1..4).
 RESNET_CHANNELS = (64, 64, 128, 256, 512)
@@ -63,7 +63,7 @@ class ImageEncoder(nn.Module):
         if not 1 <= int(pyramid_levels) <= 5:
             raise DdfhoError(f"pyramid_levels = {pyramid_levels} must be in 1..5 (stem + 4 ResNet stages)")
         self.name, self.levels, self.feature_dim = name, int(pyramid_levels), int(feature_dim)
-        net = getattr(torchvision.models, name)(weights=None)
+        net = resnet(name)  # torchvision's modules and names, without importing torchvision
         if weights_path is not None:
             self._load_backbone(net, weights_path)
         self.stem = nn.Sequential(net.conv1, net.bn1, net.relu)
