@@ -107,7 +107,12 @@ def load_weights(model: torch.nn.Module, data: dict, path: str | Path = "checkpo
 
 
 def load_model(path: str | Path, map_location="cpu") -> tuple[torch.nn.Module, Config]:
-    """Rebuild the model stored in a checkpoint, in eval mode."""
+    """Rebuild the model stored in a checkpoint, in eval mode.
+
+    The model's ``visibility_thresholds`` attribute holds the calibrated visibility
+    threshold per quality level stored in the checkpoint (``{}`` if none;
+    :mod:`ddfho.calibration`), which reconstruction uses."""
+    from ddfho.calibration import thresholds_of
     from ddfho.model.factory import build_model
 
     data = read_checkpoint(path, map_location)
@@ -115,6 +120,7 @@ def load_model(path: str | Path, map_location="cpu") -> tuple[torch.nn.Module, C
     model = build_model(cfg)
     load_weights(model, data, path)
     model.eval()
+    model.visibility_thresholds = thresholds_of(data.get("extra"))
     return model, cfg
 
 

@@ -226,6 +226,43 @@ def _cmd_model_info(args: argparse.Namespace) -> int:
     print(f"  trained: step {data['step']}, epoch {data['epoch']}")
     for key, value in data.get("extra", {}).get("exported", {}).items():
         print(f"  {key}: {value}")
+    if cfg["model"]["kind"] == "ddf":
+        print(f"  visibility threshold: {_threshold_line(data.get('extra'))}")
+    return 0
+
+
+def _threshold_line(extra: dict | None) -> str:
+    from ddfho.calibration import DEFAULT_THRESHOLD, thresholds_of
+
+    found = thresholds_of(extra)
+    if not found:
+        return f"{DEFAULT_THRESHOLD:g} (the default; not calibrated, see `ddfho calibrate`)"
+    cal = extra["calibration"]
+    return (", ".join(f"{level} {t:g}" for level, t in found.items())
+            + f" (calibrated on the {cal.get('split', '?')} split of {cal.get('data', '?')}, {cal.get('samples', '?')} "
+              f"samples: {cal.get('criterion', '?')})")
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from ddfho.calibration import DEFAULT_THRESHOLD, calibrate, store_calibration
+
+    hand = None
+    if args.mano:
+        from ddfho.hand import load_hand
+
+        hand = load_hand(args.mano)
+    record = calibrate(args.checkpoint, args.data, split=args.split, levels=args.quality or ("draft",),
+                       limit=args.limit, device=args.device, work=Path(args.work) if args.work else None,
+                       progress=not args.quiet, data_kind=args.data_kind, hand=hand)
+    for level, t in record["visibility_threshold"].items():
+        table = record["tables"][level]
+        best, base = table[f"{t:g}"], table[f"{DEFAULT_THRESHOLD:g}"]
+        print(f"{level}: threshold {t:g}: points F@5mm {best['f@5mm']:.3f} (at {DEFAULT_THRESHOLD:g}: "
+              f"{base['f@5mm']:.3f}), precision@5mm {best['precision@5mm']:.3f} ({base['precision@5mm']:.3f}), "
+              f"false/true hits within 1 cm {best['false_per_true_1cm']:.2f} ({base['false_per_true_1cm']:.2f})")
+    path = store_calibration(args.checkpoint, record, args.output)
+    print(f"wrote {path} (visibility threshold in extra['calibration'], {record['samples']} {args.split} samples, "
+          f"{record['seconds']:.0f} s)")
     return 0
 
 
@@ -258,6 +295,27 @@ def build_parser() -> argparse.ArgumentParser:
     minfo = mdl_sub.add_parser("info", help="what a checkpoint holds and how it was trained")
     minfo.add_argument("checkpoint", nargs="?", help="default: the installed default model")
     minfo.set_defaults(func=_cmd_model_info)
+
+    cal = sub.add_parser("calibrate", help="choose a DDF model's visibility threshold on a validation split and "
+                                           "store it in its checkpoint (resumable)",
+                         description="Query the model on the rays reconstruction asks, for each --quality, on the "
+                                     "samples of --split; keep the threshold with the best mean points F@5mm and "
+                                     "store it in the checkpoint (in place unless -o); reconstruction then uses it "
+                                     "(docs/metrics.md).")
+    cal.add_argument("--checkpoint", required=True)
+    cal.add_argument("--data", required=True, metavar="DIR")
+    cal.add_argument("--split", default="val", choices=("train", "val", "test"))
+    cal.add_argument("--quality", action="append", choices=("draft", "normal", "high"),
+                     help="quality level to calibrate (repeatable; default draft; others use the nearest one's)")
+    cal.add_argument("--limit", type=int, help="only the first N samples of the split")
+    cal.add_argument("-o", "--output", help="write the calibrated checkpoint here (default: in place)")
+    cal.add_argument("--work", metavar="DIR", help="folder for the rows of an unfinished run (default: "
+                                                   "calibration/ beside the checkpoint)")
+    cal.add_argument("--device", default="cpu")
+    cal.add_argument("--data-kind", default="auto", choices=("auto", "synthetic", "obman", "ho3d", "mow"))
+    cal.add_argument("--mano", metavar="PKL")
+    cal.add_argument("--quiet", action="store_true")
+    cal.set_defaults(func=_cmd_calibrate)
 
     hand = sub.add_parser("hand", help="the hand model: export posed hand meshes, detect a hand pose in a photo")
     hand_sub = hand.add_subparsers(dest="hand_command", metavar="ACTION", required=True)

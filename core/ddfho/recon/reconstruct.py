@@ -59,13 +59,14 @@ class Reconstructor:
         cfg: its config.
         quality: "draft", "normal" or "high" (see :data:`QUALITY`).
         chunk: rays (or points) per forward pass.
-        threshold: visibility probability above which a ray's hit is kept (0.8: a
-            surer hit than 0.5 keeps fewer stray points; see docs/metrics.md).
+        threshold: visibility probability above which a ray's hit is kept; None: the
+            model's calibrated one for ``quality`` (``model.visibility_thresholds``, from
+            its checkpoint; :mod:`ddfho.calibration`), else 0.8.
         outlier_radius, min_neighbours: hits with fewer neighbours within the radius
             (normalised units) are dropped before meshing.
     """
 
-    def __init__(self, model, cfg, quality: str = "normal", chunk: int = 32768, threshold: float = 0.8,
+    def __init__(self, model, cfg, quality: str = "normal", chunk: int = 32768, threshold: float | None = None,
                  device: str | torch.device = "cpu", outlier_radius: float = 0.05, min_neighbours: int = 8):
         if quality not in QUALITY:
             raise DdfhoError(f"unknown quality '{quality}'; choose one of {', '.join(QUALITY)}")
@@ -74,7 +75,11 @@ class Reconstructor:
         self.device = torch.device(device)
         self.views, self.grid, self.resolution = QUALITY[quality]
         self.chunk = chunk
-        self.threshold = threshold
+        if threshold is None:  # the model's calibrated threshold (from its checkpoint), else 0.8
+            from ddfho.calibration import threshold_for
+
+            threshold = threshold_for(getattr(model, "visibility_thresholds", {}), quality)
+        self.threshold = float(threshold)
         self.outlier_radius = outlier_radius  # normalised units (0.05 = 1 cm)
         self.min_neighbours = min_neighbours
 
