@@ -9,13 +9,14 @@ registers in a Blender without torch.
 Modules: :mod:`.preferences` (worker interpreter, checkpoint, device),
 :mod:`.properties` (per-scene inputs), :mod:`.armature` (building and reading the hand
 rig), :mod:`.operators_hand`, :mod:`.operators_reference`,
-:mod:`.operators_reconstruct`, :mod:`.job` (one reconstruction), :mod:`.panel`,
+:mod:`.operators_reconstruct`, :mod:`.operators_detect` (Detect Hand), :mod:`.job` (one reconstruction), :mod:`.panel`,
 :mod:`.batch` (headless).
 """
 
-from . import operators_hand, operators_reconstruct, operators_reference, panel, preferences, properties
+from . import operators_detect, operators_hand, operators_reconstruct, operators_reference, panel, preferences, properties
 
-_MODULES = (preferences, properties, operators_hand, operators_reference, operators_reconstruct, panel)
+_MODULES = (preferences, properties, operators_hand, operators_detect, operators_reference, operators_reconstruct,
+            panel)
 
 
 def register() -> None:

@@ -32,6 +32,7 @@ class DDFHO_PT_main(bpy.types.Panel):
         row = box.row(align=True)
         row.operator("ddfho.add_hand", icon="ADD")
         row.operator_menu_enum("ddfho.hand_preset", "preset", text="Preset")
+        box.operator("ddfho.detect_hand", icon="VIEWZOOM")
 
         box = layout.box()
         box.label(text="Reconstruct", icon="MESH_ICOSPHERE")
