@@ -87,6 +87,9 @@ def finish_job(context, job: ReconstructionJob) -> tuple[set[str], str, str]:
                 outcome = {"CANCELLED"}, "ERROR", str(exc)
             else:
                 obj = insert_result(context, job.inputs.name, vertices, faces)
+                colours = result_colours(job, len(vertices))
+                if colours is not None:
+                    show_vertex_colours(obj, colours)
                 outcome = {"FINISHED"}, "INFO", f"added '{obj.name}' ({len(vertices)} vertices)"
     finally:
         job.close()
@@ -95,6 +98,57 @@ def finish_job(context, job: ReconstructionJob) -> tuple[set[str], str, str]:
         _ACTIVE.pop("job", None)
     status.message = outcome[2]
     return outcome
+
+
+#: The material of a result with vertex colours: they feed the base colour.
+COLOUR_MATERIAL_NAME = "DDF-HO photo colours"
+
+
+def result_colours(job: ReconstructionJob, n_vertices: int):
+    """(V, 4) uint8 vertex colours the worker stored beside the mesh ("colours" in its
+    .npz, from the photo), or None when it stored none (or not one per vertex)."""
+    import numpy as np
+
+    path = (job.result or {}).get("mesh")
+    if not path or not os.path.isfile(path):
+        return None
+    try:
+        with np.load(path) as data:
+            if "colours" not in data.files:
+                return None
+            colours = np.asarray(data["colours"], dtype=np.uint8)
+    except (OSError, ValueError):
+        return None
+    return colours if colours.shape[:1] == (n_vertices,) and colours.ndim == 2 else None
+
+
+def show_vertex_colours(obj, colours) -> None:
+    """Store ``colours`` (V, 3|4 uint8) as the mesh's colour attribute "Col" and give
+    the object a material whose base colour reads it (a Color Attribute node), so the
+    viewport's material and rendered views show the photo's colours."""
+    import numpy as np
+
+    mesh = obj.data
+    rgba = np.ones((len(colours), 4), dtype=np.float32)
+    rgba[:, : min(4, colours.shape[1])] = colours[:, :4] / 255.0
+    attr = mesh.color_attributes.new("Col", "BYTE_COLOR", "POINT")
+    attr.data.foreach_set("color_srgb", rgba.ravel())
+    mesh.color_attributes.active_color = attr
+    mat = bpy.data.materials.get(COLOUR_MATERIAL_NAME)
+    if mat is None:
+        mat = bpy.data.materials.new(COLOUR_MATERIAL_NAME)
+        if mat.node_tree is None:  # Blender < 5 makes node trees only on request
+            mat.use_nodes = True
+        nodes = mat.node_tree.nodes
+        bsdf = nodes.get("Principled BSDF")
+        node = nodes.new("ShaderNodeVertexColor")
+        node.layer_name = "Col"
+        node.location = (-300, 300)
+        if bsdf is not None:
+            mat.node_tree.links.new(node.outputs["Color"], bsdf.inputs["Base Color"])
+            bsdf.inputs["Roughness"].default_value = 0.6
+    mesh.materials.clear()
+    mesh.materials.append(mat)
 
 
 class DDFHO_OT_reconstruct(bpy.types.Operator):

@@ -144,15 +144,22 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     result = evaluate(args.checkpoint, args.data, out, split=args.split, pose_noise=args.pose_noise, limit=args.limit,
                       quality=args.quality, device=args.device, progress=not args.quiet, data_kind=args.data_kind,
                       hand=hand)
-    o = result["summary"]["mesh"]["overall"]
-    print(f"ddfho evaluate: {result['samples']} samples; mesh F@5mm {o.get('f@5mm', float('nan')):.3f}, "
-          f"F@10mm {o.get('f@10mm', float('nan')):.3f}, CD x1e4 {o.get('cd_x1e4', float('nan')):.3f}; "
-          f"report {result['paths']['md']}")
+    scores = []
+    for source in ("points", "mesh"):
+        o = result["summary"][source]["overall"]
+        scores.append(f"{source} F@5mm {o.get('f@5mm', float('nan')):.3f}, F@10mm {o.get('f@10mm', float('nan')):.3f}, "
+                      f"CD x1e4 {o.get('cd_x1e4', float('nan')):.3f}")
+    normal = result["summary"]["mesh"]["overall"].get("normal_deg")
+    print(f"ddfho evaluate: {result['samples']} samples; {'; '.join(scores)}"
+          + (f" (mesh normals {normal:.1f} deg off)" if normal is not None else "") + f"; report {result['paths']['md']}")
     return 0
 
 
 def _cmd_reconstruct(args: argparse.Namespace) -> int:
+    from ddfho.io_utils import check_mesh_path
     from ddfho.recon.photo import reconstruct_photo
+
+    check_mesh_path(args.output)  # a bad suffix is refused before the model runs
 
     if args.example:
         from ddfho.examples import example
@@ -166,8 +173,11 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
         if not args.image:  # without --hand the hand is detected, without --camera K is guessed (docs/handpose.md)
             raise DdfhoError("missing --image: give an image (with --hand and --camera when you have them), "
                              "or --example NAME")
+        if not Path(args.image).is_file():
+            raise DdfhoError(f"image {args.image} is missing; check the path given to --image")
     path = reconstruct_photo(args.image, args.hand, args.camera, args.checkpoint, args.output, frame=args.frame,
-                             quality=args.quality, device=args.device, mano=args.mano, progress=not args.quiet)
+                             quality=args.quality, device=args.device, mano=args.mano, progress=not args.quiet,
+                             colour=not args.no_colour)
     print(f"wrote {path}")
     return 0
 
@@ -429,6 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--quality", default=DEFAULT_QUALITY, choices=QUALITIES)
     rc.add_argument("--device", default="cpu")
     rc.add_argument("--mano", metavar="PKL")
+    rc.add_argument("--no-colour", action="store_true", help="a plain mesh, without vertex colours from the photo")
     rc.add_argument("--quiet", action="store_true")
     rc.set_defaults(func=_cmd_reconstruct)
 

@@ -4,7 +4,10 @@ For every sample: reconstruct from the model's inputs only (:mod:`ddfho.recon`),
 then compare with the ground-truth object surface in the **hand frame, metres, no
 alignment** (IHOI convention, ``docs/metrics.md``): Chamfer distance (reported x1e4)
 and F-score at 5 and 10 mm, both on the DDF point cloud itself ("points") and on
-points sampled on the extracted mesh ("mesh").  Writes ``report.json``,
+points sampled on the extracted mesh ("mesh"), and the mesh's normal angle to the true
+surface (``normal_deg``, smoothness, :func:`ddfho.metrics.normal_angle`).  The mesh is
+cut back where it enters the (observed) hand, as ``ddfho reconstruct`` does.  Writes
+``report.json``,
 ``report.md`` and ``report.png`` (per-category bars) and a per-sample CSV.
 """
 
@@ -27,10 +30,14 @@ N_SURFACE = 12000
 
 def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, split: str = "test",
              pose_noise: float = 0.0, limit: int | None = None, quality: str = "normal", device: str = "cpu",
-             progress: bool = True, data_kind: str = "auto", hand=None, seed: int = 0) -> dict:
+             progress: bool = True, data_kind: str = "auto", hand=None, seed: int = 0,
+             meshing: str = "fusion") -> dict:
+    """Evaluate ``checkpoint`` on a split (module docstring); ``meshing``: "fusion" (the
+    default) or "closing" (the earlier meshing, for comparison)."""
     from ddfho.checkpoint import load_model
     from ddfho.data.factory import build_dataset
-    from ddfho.metrics import evaluate_points, sample_surface
+    from ddfho.metrics import evaluate_points, normal_angle, sample_surface
+    from ddfho.recon.hygiene import hand_mesh_normalised
     from ddfho.recon.reconstruct import Reconstructor
     from ddfho.reports import summarise, write_report
 
@@ -40,13 +47,14 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
     n = len(dataset) if limit is None else min(limit, len(dataset))
     if n == 0:
         raise DdfhoError(f"{data_dir} has no '{split}' samples to evaluate")
-    recon = Reconstructor(model, cfg, quality=quality, device=device)
+    recon = Reconstructor(model, cfg, quality=quality, device=device, meshing=meshing)
     out = Path(out_dir)
     with closing(hold_folder_lock(out, "evaluation")):  # one evaluation per report folder (made if missing)
         stat = Path(checkpoint).stat()
         signature = {"checkpoint": str(Path(checkpoint).resolve()), "checkpoint_bytes": stat.st_size,
                      "checkpoint_mtime_ns": stat.st_mtime_ns, "data": str(Path(data_dir).resolve()),
-                     "split": split, "quality": quality, "pose_noise": pose_noise, "seed": seed}
+                     "split": split, "quality": quality, "pose_noise": pose_noise, "seed": seed,
+                     "meshing": meshing}
         partial = _Partial(out / PARTIAL_NAME, signature)
         rows = partial.rows()
         bar = None
@@ -62,7 +70,7 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
             gt = sample_surface(gt_v, gt_f, n=N_SURFACE, seed=i)
             row = {"index": int(item["index"]), "category": dataset.category_name(i)}
             try:
-                r = recon(item)
+                r = recon(item, hand=hand_mesh_normalised(dataset.builder, dataset.observed_record(i)))
                 # through the camera frame into the true hand frame (equal to r.*_hand without pose noise)
                 pts = r.points_camera @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
                 mesh_v = r.vertices_camera @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
@@ -70,8 +78,10 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
                     pts = pts[np.random.default_rng(i).choice(len(pts), N_SURFACE, replace=False)]
                 on_points = evaluate_points(pts, gt)
                 on_mesh = evaluate_points(sample_surface(mesh_v, r.faces, n=N_SURFACE, seed=i), gt)
+                on_mesh["normal_deg"] = normal_angle(mesh_v, r.faces, gt_v, gt_f, n=N_SURFACE, seed=i)
             except DdfhoError:  # no object found: scores of an empty prediction
                 on_points = on_mesh = evaluate_points(np.zeros((0, 3)), gt)
+                on_mesh = {**on_mesh, "normal_deg": None}  # no mesh: left out of the mean
             row.update({f"points_{k}": v for k, v in on_points.items()})
             row.update({f"mesh_{k}": v for k, v in on_mesh.items()})
             row["seconds"] = time.perf_counter() - start

@@ -41,18 +41,31 @@ def atomic_path(path: str | os.PathLike):
         raise
 
 
-def write_mesh(path: str | os.PathLike, vertices, faces) -> Path:
-    """Write a triangle mesh atomically; the format follows the suffix (obj, ply, stl, glb, off)."""
-    import numpy as np
-    import trimesh
+MESH_SUFFIXES = ("obj", "ply", "stl", "glb", "gltf", "off")
 
+
+def check_mesh_path(path: str | os.PathLike) -> str:
+    """The mesh format of ``path`` (its suffix, lower case); a DdfhoError naming the
+    formats when it is not one :func:`write_mesh` writes (check before long work)."""
     from ddfho.errors import DdfhoError
 
     path = Path(path)
     fmt = path.suffix.lower().lstrip(".")
-    if fmt not in {"obj", "ply", "stl", "glb", "gltf", "off"}:
+    if fmt not in MESH_SUFFIXES:
         raise DdfhoError(f"cannot write a mesh as '{path.suffix or path.name}'; use .obj, .ply, .stl, .glb or .off")
-    mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces), process=False)
+    return fmt
+
+
+def write_mesh(path: str | os.PathLike, vertices, faces, colours=None) -> Path:
+    """Write a triangle mesh atomically; the format follows the suffix (obj, ply, stl, glb, off).
+    ``colours``: optional (V, 3 or 4) uint8 vertex colours (kept by ply, glb and obj)."""
+    import numpy as np
+    import trimesh
+
+    path = Path(path)
+    fmt = check_mesh_path(path)
+    mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces), process=False,
+                           vertex_colors=None if colours is None else np.asarray(colours, dtype=np.uint8))
     with atomic_path(path) as tmp:
         mesh.export(tmp, file_type=fmt)
     return path

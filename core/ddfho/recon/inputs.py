@@ -46,7 +46,8 @@ def camera_from_dict(data: dict, width: int, height: int, where: str = "camera")
 
 def inference_item(image, K: np.ndarray, hand_pose: dict, cfg, hand=None) -> tuple[dict, dict]:
     """Model inputs for one photo: (item, by-products).  ``image`` is a path or an
-    (H, W, 3) uint8 array; by-products include ``mirrored`` for left hands."""
+    (H, W, 3) uint8 array; by-products include ``mirrored`` for left hands, ``record``
+    (the input as the model saw it: mirrored for left hands) and ``builder``."""
     from ddfho.data.items import ItemBuilder, Record
     from ddfho.data.transforms import load_rgb
 
@@ -58,6 +59,16 @@ def inference_item(image, K: np.ndarray, hand_pose: dict, cfg, hand=None) -> tup
     rec = Record(index=0, image=img, K=K, side=hand_pose["side"], global_orient=hand_pose["global_orient"],
                  pose=hand_pose["pose"], transl=hand_pose["transl"], mesh=no_mesh, object_to_camera=np.eye(4),
                  betas=hand_pose.get("betas"))
-    item, ex = ItemBuilder(cfg, hand=hand).inputs(rec)
+    builder = ItemBuilder(cfg, hand=hand)
+    item, ex = builder.inputs(rec)
     ex["mirrored"] = hand_pose["side"] == "left"
+    ex["builder"] = builder
     return item, ex
+
+
+def hand_mesh_of(ex: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The posed hand of :func:`inference_item`'s by-products in the normalised frame
+    (vertices (V, 3), faces (F, 3)), as the model saw it (left hands mirrored)."""
+    from ddfho.recon.hygiene import hand_mesh_normalised
+
+    return hand_mesh_normalised(ex["builder"], ex["record"])

@@ -29,8 +29,10 @@ def report_stage(report: Report | None, stage: str) -> None:
 
 def reconstruct_mesh(image: np.ndarray, K: np.ndarray, hand_pose: dict, checkpoint=None, quality: str = "normal",
                      device: str = "cpu", frame: str = "camera", mano=None,
-                     report: Report | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The held object's mesh: (vertices (V, 3) float64 metres, faces (F, 3) int).
+                     report: Report | None = None, colour: bool = False):
+    """The held object's mesh: (vertices (V, 3) float64 metres, faces (F, 3) int), and
+    with ``colour`` its vertex colours from the photo, (V, 4) uint8 RGBA, third
+    (:mod:`ddfho.recon.colour`).  The mesh is cut back where it enters the hand.
 
     image: (H, W, 3) uint8 RGB; K: (3, 3) pixels, OpenCV; hand_pose: as
     :func:`ddfho.hand.pose_file.read_pose_file` returns (OpenCV camera frame);
@@ -44,7 +46,7 @@ def reconstruct_mesh(image: np.ndarray, K: np.ndarray, hand_pose: dict, checkpoi
     from ddfho.default_model import resolve_checkpoint
     from ddfho.hand import load_hand
     from ddfho.hand.mirror import mirror_faces, mirror_points
-    from ddfho.recon.inputs import inference_item
+    from ddfho.recon.inputs import hand_mesh_of, inference_item
     from ddfho.recon.reconstruct import Reconstructor
 
     report_stage(report, "loading model")
@@ -62,25 +64,47 @@ def reconstruct_mesh(image: np.ndarray, K: np.ndarray, hand_pose: dict, checkpoi
         elif report is not None:
             report(start + (end - start) * fraction, "querying rays")
 
-    result = Reconstructor(model, cfg, quality=quality, device=device, chunk=CHUNK)(item, progress=queried)
+    hand_n = hand_mesh_of(ex)
+    result = Reconstructor(model, cfg, quality=quality, device=device, chunk=CHUNK)(item, progress=queried,
+                                                                                    hand=hand_n)
     verts = result.vertices_camera if frame == "camera" else result.vertices_hand
     faces = np.asarray(result.faces)
     if len(verts) == 0 or len(faces) == 0:
         raise DdfhoError("the reconstruction is empty: the model found no object surface; check the hand pose "
                          "and the camera K, or use another checkpoint")
+    colours = _photo_colours(result, item, ex, hand_n) if colour else None
     if ex["mirrored"]:  # the model saw the mirrored (right-hand) scene
         verts, faces = mirror_points(verts), mirror_faces(faces)
-    return verts, faces
+    return (verts, faces, colours) if colour else (verts, faces)
+
+
+def _photo_colours(result, item, ex, hand_n) -> np.ndarray:
+    """Vertex colours of ``result`` from the photo as the model saw it (mirrored for a
+    left hand), the hand's mesh hiding what it covers."""
+    from ddfho.data import batch as keys
+    from ddfho.recon.colour import vertex_colours
+
+    n2c = item[keys.NORM_TO_CAM].double().numpy()
+    normals = result.normals_n @ n2c[:3, :3].T
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    hand_cam = hand_n[0] @ n2c[:3, :3].T + n2c[:3, 3]
+    rec = ex["record"]
+    return vertex_colours(result.vertices_camera, result.faces, normals, rec.image, rec.K,
+                          occluders=[(hand_cam, hand_n[1])])
 
 
 def reconstruct_photo(image, hand_json, camera_json, checkpoint, output, frame: str = "camera",
-                      quality: str = "normal", device: str = "cpu", mano=None, progress: bool = True) -> Path:
+                      quality: str = "normal", device: str = "cpu", mano=None, progress: bool = True,
+                      colour: bool = True) -> Path:
     """Read an image, a hand JSON and a camera JSON, write the mesh file ``output``
-    (format from its suffix); ``checkpoint`` None = the default model."""
+    (format from its suffix; ``colour``: with vertex colours from the photo, which
+    .ply, .glb and .obj keep); ``checkpoint`` None = the default model."""
     from ddfho.data.transforms import load_rgb
     from ddfho.hand.pose_file import pose_from_dict, read_pose_file
-    from ddfho.io_utils import write_mesh
+    from ddfho.io_utils import check_mesh_path, write_mesh
     from ddfho.recon.inputs import read_camera
+
+    check_mesh_path(output)  # before the model runs
 
     bar = None
     if progress:
@@ -104,10 +128,10 @@ def reconstruct_photo(image, hand_json, camera_json, checkpoint, output, frame: 
     else:
         K = read_camera(Path(camera_json), img.shape[1], img.shape[0])
         pose = read_pose_file(hand_json)
-    verts, faces = reconstruct_mesh(img, K, pose, checkpoint, quality=quality, device=device, frame=frame, mano=mano,
-                                    report=report)
+    verts, faces, *colours = reconstruct_mesh(img, K, pose, checkpoint, quality=quality, device=device, frame=frame,
+                                              mano=mano, report=report, colour=colour)
     report_stage(report, "writing mesh")
-    path = write_mesh(output, verts, faces)
+    path = write_mesh(output, verts, faces, colours=colours[0] if colours else None)
     if bar is not None:
         bar.n = 100
         bar.close()
