@@ -38,6 +38,7 @@ HAND_LENGTH = 0.18  # metres, wrist to middle tip: the 3-D residuals' unit
 
 #: Loss weights (unitless residuals).
 W_2D, W_3D, W_PRIOR, W_LIMITS = 1.0, 0.3, 2e-5, 1.0
+STARTS = 4  # rigid starts refined side by side
 MIN_DEPTH = 0.05  # metres: a fitted hand nearer the camera than this is a failed fit
 GM_SIGMA = 0.05  # Geman-McClure scale, in hand sizes (about 5 px on a 100 px hand)
 
@@ -160,54 +161,58 @@ def fit_hand(keypoints_2d, K, world=None, side: str = "right", confidence=None, 
     if size_px < 1.0:
         raise DdfhoError("the keypoints are all at one pixel: no hand pose can be fitted to them")
 
-    # 1. rigid start
+    # 1. rigid starts: the 3-D landmarks' palm (Kabsch) and the best rotations for the 2-D points
     pose0 = torch.as_tensor(preset_pose("relaxed"), dtype=dt)
     with torch.no_grad():
         rest = hand(pose=pose0, vertices=False).keypoints[0].numpy()
-    R = None
+    rots = []
     if xyz is not None:
         R = _kabsch(rest[list(PALM)] - rest[0], xyz[list(PALM)] - xyz[0])
-        if _translation((rest - rest[0]) @ R.T, uv, K, w)[2] <= MIN_DEPTH:
-            R = None  # the 3-D landmarks disagree with the 2-D ones: start from the 2-D points alone
-    if R is None:
-        R = _rotation_from_2d(rest, uv, K, w)
-    go0 = matrix_to_axis_angle(torch.as_tensor(R, dtype=dt))
-    with torch.no_grad():
-        posed = hand(global_orient=go0, pose=pose0, vertices=False).keypoints[0].numpy()
-    t0 = _translation(posed, uv, K, w)
-    if t0[2] <= MIN_DEPTH:
+        if _translation((rest - rest[0]) @ R.T, uv, K, w)[2] > MIN_DEPTH:
+            rots.append(R)  # else the 3-D landmarks disagree with the 2-D ones
+    rots += _rotations_from_2d(rest, uv, K, w, keep=STARTS - len(rots))
+    if not rots:
         raise DdfhoError("the keypoints give a hand behind or at the camera; check K (or --focal) and the keypoints")
+    go0 = matrix_to_axis_angle(torch.as_tensor(np.stack(rots), dtype=dt))
+    with torch.no_grad():
+        posed = hand(global_orient=go0, pose=pose0, vertices=False).keypoints.numpy()
+    t0 = np.stack([_translation(p, uv, K, w) for p in posed])
 
-    # 2. refinement
+    # 2. refinement of all starts at once, then an L-BFGS polish of the best
     go = go0.clone().requires_grad_(True)
-    pose = pose0.clone().requires_grad_(True)
+    pose = pose0.expand(len(rots), -1).clone().requires_grad_(True)
     tr = torch.as_tensor(t0, dtype=dt).requires_grad_(True)
     rel = None if xyz is None else torch.as_tensor(xyz - xyz[0], dtype=dt)
 
-    def loss_fn():
-        kp = hand(global_orient=go, pose=pose, transl=tr, vertices=False).keypoints[0]
+    def losses(go, pose, tr):
+        """(B,) loss of each start."""
+        kp = hand(global_orient=go, pose=pose, transl=tr, vertices=False).keypoints
         r2 = (((_project(kp, Kt) - uvt) / size_px) ** 2).sum(-1)
-        loss = W_2D * (wt * GM_SIGMA ** 2 * r2 / (r2 + GM_SIGMA ** 2)).sum() / wt.sum().clamp_min(1e-6)
+        loss = W_2D * (wt * GM_SIGMA ** 2 * r2 / (r2 + GM_SIGMA ** 2)).sum(-1) / wt.sum().clamp_min(1e-6)
         if rel is not None:
-            loss = loss + W_3D * ((((kp - kp[0]) - rel) / HAND_LENGTH) ** 2).sum(-1).mean()
-        loss = loss + W_PRIOR * ((pose - pose0) ** 2).sum() + W_LIMITS * limit_excess(pose[None])[0]
-        return loss
+            loss = loss + W_3D * ((((kp - kp[:, :1]) - rel) / HAND_LENGTH) ** 2).sum(-1).mean(-1)
+        behind = torch.relu(MIN_DEPTH - tr[:, 2]) ** 2
+        return loss + W_PRIOR * ((pose - pose0) ** 2).sum(-1) + W_LIMITS * limit_excess(pose) + behind
 
     opt = torch.optim.Adam([{"params": [go, tr], "lr": 0.01}, {"params": [pose], "lr": 0.02}])
     for step in range(iterations):
         opt.zero_grad()
-        loss_fn().backward()
+        losses(go, pose, tr).sum().backward()
         opt.step()
+    with torch.no_grad():
+        best = int(torch.argmin(losses(go, pose, tr)))
+    go, pose, tr = (x.detach()[best:best + 1].clone().requires_grad_(True) for x in (go, pose, tr))
     lbfgs = torch.optim.LBFGS([go, pose, tr], lr=1.0, max_iter=100, line_search_fn="strong_wolfe",
                               tolerance_grad=1e-12, tolerance_change=1e-14)
 
     def closure():
         lbfgs.zero_grad()
-        loss = loss_fn()
+        loss = losses(go, pose, tr).sum()
         loss.backward()
         return loss
 
     lbfgs.step(closure)
+    go, pose, tr = go[0], pose[0], tr[0]
 
     with torch.no_grad():
         kp = hand(global_orient=go, pose=pose, transl=tr, vertices=False).keypoints[0]
@@ -222,20 +227,25 @@ def fit_hand(keypoints_2d, K, world=None, side: str = "right", confidence=None, 
     return HandFit(g, p, t, side, kp3, kp2, err)
 
 
-def _rotation_from_2d(rest: np.ndarray, uv: np.ndarray, K: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """A root rotation for 2-D keypoints alone: the best of a coarse grid of rotations
-    (by reprojection error after the closed-form translation)."""
-    best, best_err = np.eye(3), np.inf
+def _rotations_from_2d(rest: np.ndarray, uv: np.ndarray, K: np.ndarray, w: np.ndarray, keep: int) -> list:
+    """Root rotations for 2-D keypoints alone: the ``keep`` best (by reprojection error
+    after the closed-form translation) of a fixed set of random rotations, no two alike."""
     rng = np.random.default_rng(0)
-    cands = [axis_angle_to_matrix(torch.as_tensor(a)).numpy() for a in rng.normal(size=(256, 3)) * 1.5]
+    cands = axis_angle_to_matrix(torch.as_tensor(rng.normal(size=(512, 3)) * 1.5)).numpy()
+    scored = []
     for R in cands:
         pts = (rest - rest[0]) @ R.T
         t = _translation(pts, uv, K, w)
-        if t[2] <= 0.05:
+        if t[2] <= MIN_DEPTH:
             continue
         p = pts + t
         proj = p[:, :2] / p[:, 2:] * K[[0, 1], [0, 1]] + K[:2, 2]
-        err = float((w * np.linalg.norm(proj - uv, axis=1)).sum())
-        if err < best_err:
-            best, best_err = R, err
-    return best
+        scored.append((float((w * np.linalg.norm(proj - uv, axis=1)).sum()), R))
+    scored.sort(key=lambda x: x[0])
+    out: list = []
+    for _, R in scored:
+        if len(out) >= keep:
+            break
+        if all(np.arccos(np.clip((np.trace(R.T @ Q) - 1) / 2, -1, 1)) > 0.5 for Q in out):
+            out.append(R)
+    return out
