@@ -49,6 +49,25 @@ def make_request(tmp_path, checkpoints, photo):
     return make
 
 
+@pytest.fixture(scope="session")
+def domain_ball():
+    """domain_ball(hand) -> (centre (3,), radius) of the hand's reconstruction domain in
+    the OpenCV camera frame, metres, from the library's inputs (configs/test.yaml)."""
+    from ddfho.config import load_config
+    from ddfho.data import batch as keys
+    from ddfho.recon.inputs import inference_item
+
+    cfg = load_config(ROOT / "configs" / "test.yaml")
+
+    def ball(hand: dict):
+        K = np.array([[120.0, 0, 64], [0, 120.0, 48], [0, 0, 1]])  # the domain does not depend on K
+        item, _ = inference_item(np.zeros((96, 128, 3), np.uint8), K, dict(hand), cfg)
+        n2c = item[keys.NORM_TO_CAM].double().numpy()
+        return n2c[:3, 3], float(np.linalg.norm(n2c[:3, 0]))
+
+    return ball
+
+
 @pytest.fixture()
 def fake_python(tmp_path):
     """fake_python(body) -> path of an executable shell script standing in for python."""
@@ -60,6 +79,8 @@ def fake_python(tmp_path):
         path.chmod(path.stat().st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
         return str(path)
 
+    make.folder = tmp_path / "fake"
+    make.folder.mkdir(exist_ok=True)
     return make
 
 

@@ -15,7 +15,7 @@ import pytest
 from ddfho.errors import DdfhoError
 from ddfho.worker import discovery
 from ddfho.worker.client import WorkerClient, check_worker_python, find_worker_python
-from ddfho.worker.protocol import parse_request
+from ddfho.worker.protocol import PROTOCOL_VERSION, parse_request
 
 ROOT = Path(__file__).resolve().parents[2]
 NO_TORCH = "echo \"ModuleNotFoundError: No module named 'torch'\" >&2; exit 1"
@@ -74,26 +74,49 @@ def test_crashing_worker_reports_its_exit_code_and_last_stderr(fake_python, make
     assert "exited with code 139" in final["message"] and "Segmentation fault" in final["message"]
 
 
+READY = f"echo '{{\"type\": \"ready\", \"pid\": 1, \"protocol\": {PROTOCOL_VERSION}}}'"
+
+
 def test_noise_on_stdout_does_not_break_the_stream(fake_python, make_request):
     body = "\n".join([
-        "read request",
         "echo 'Warning: some library printed this'",
-        "echo '{\"type\": \"started\", \"pid\": 1}'",
+        READY,
+        "read request",
+        "echo '{\"type\": \"started\", \"id\": 7, \"pid\": 1}'",
         "echo '{not json'",
-        "echo '{\"type\": \"progress\", \"fraction\": 0.5, \"stage\": \"encoding\"}'",
-        "echo '{\"type\": \"result\", \"mesh\": \"/m.npz\", \"vertices\": 4, \"faces\": 4, \"seconds\": 0.1}'",
+        "echo '{\"type\": \"progress\", \"id\": 7, \"fraction\": 0.5, \"stage\": \"encoding\"}'",
+        "echo '{\"type\": \"progress\", \"id\": 6, \"fraction\": 0.9, \"stage\": \"meshing\"}'",
+        "echo '{\"type\": \"result\", \"id\": 7, \"mesh\": \"/m.npz\", \"vertices\": 4, \"faces\": 4, \"seconds\": 0.1}'",
     ])
-    client = WorkerClient(fake_python(body), make_request()).start()
+    client = WorkerClient(fake_python(body), make_request(id=7)).start()
     final, _ = _finish(client)
     assert final["type"] == "result" and client.returncode == 0
-    assert [e["type"] for e in client.poll()] == ["started", "progress", "result"]
+    # the event of another request (id 6) is not this run's
+    assert [(e["type"], e.get("fraction")) for e in client.poll()] == [("started", None), ("progress", 0.5),
+                                                                      ("result", None)]
     assert "Warning: some library printed this" in client.stderr_tail
+
+
+def test_worker_of_another_protocol_version_is_refused(fake_python, make_request):
+    """An old worker (protocol 1 sent "started" first) or a newer one: one clear line, no request sent."""
+    for first in ("echo '{\"type\": \"started\", \"pid\": 1}'",
+                  "echo '{\"type\": \"ready\", \"pid\": 1, \"protocol\": 99, \"ddfho\": \"9.0\"}'"):
+        body = f"{first}\nread request && echo \"$request\" > {fake_python.folder}/got; sleep 30"
+        client = WorkerClient(fake_python(body), make_request()).start()
+        final, seconds = _finish(client)
+        assert final["type"] == "error" and seconds < 20, final
+        assert "speaks worker protocol" in final["message"] and f"this client protocol {PROTOCOL_VERSION}" in \
+            final["message"] and "\n" not in final["message"], final["message"]
+        assert not (fake_python.folder / "got").exists() or not (fake_python.folder / "got").read_text().strip()
 
 
 def test_cancel_of_a_worker_that_ignores_it(fake_python, make_request):
     """Terminated after the grace period; the run still ends as cancelled."""
-    body = "trap '' TERM\necho '{\"type\": \"started\", \"pid\": 1}'\nwhile true; do sleep 0.1; done"
+    body = f"trap '' TERM\n{READY}\nwhile true; do sleep 0.1; done"
     client = WorkerClient(fake_python(body), make_request(), grace_s=0.3).start()
+    deadline = time.monotonic() + 20
+    while client.worker.ready is None and time.monotonic() < deadline:  # the request is out
+        time.sleep(0.02)
     client.cancel()
     final, seconds = _finish(client)
     assert final["type"] == "cancelled" and client.returncode < 0 and seconds < 10

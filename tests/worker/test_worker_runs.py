@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from ddfho.worker.client import WorkerClient
-from ddfho.worker.protocol import parse_event, to_line
+from ddfho.worker.protocol import PROTOCOL_VERSION, parse_event, to_line
 
 PYTHON = sys.executable  # the test interpreter: has ddfho and torch
 
@@ -34,8 +34,9 @@ def _no_leftovers(output):
     assert not os.path.isdir(folder) or not [n for n in os.listdir(folder) if ".tmp" in n]
 
 
-def test_request_gives_a_mesh_with_streamed_progress(make_request):
+def test_request_gives_a_mesh_with_streamed_progress(make_request, domain_ball):
     request = make_request()
+    t0 = time.monotonic()
     client, events = _run(request)
     kinds = [e["type"] for e in events]
     assert kinds[0] == "started" and kinds[-1] == "result", kinds
@@ -46,10 +47,14 @@ def test_request_gives_a_mesh_with_streamed_progress(make_request):
     stages = [e["stage"] for e in progress]
     for stage in ("loading model", "encoding", "querying rays", "meshing"):
         assert stage in stages
-    # streamed while the worker runs, not flushed at exit: every event has its own arrival time
-    arrivals = [e["received"] for e in events]
-    assert arrivals == sorted(arrivals) and len(set(arrivals)) == len(arrivals)
-    print("arrival times after start (s):", [round(t - arrivals[0], 2) for t in arrivals])
+    # Streamed while the worker runs, not held back to the end: "received" is stamped by
+    # the client's reader as each line arrives, and the querying and meshing take most
+    # of a run, so the first ray chunk arrives well before the result.
+    first_query = next(e["received"] for e in progress if e["stage"] == "querying rays")
+    whole = events[-1]["received"] - t0
+    assert events[-1]["received"] - first_query > 0.25 * whole, (
+        [round(e["received"] - t0, 2) for e in events], whole)
+    print("arrival times after start (s):", [round(e["received"] - t0, 2) for e in events])
 
     result = client.result
     assert client.error is None and client.returncode == 0
@@ -58,14 +63,18 @@ def test_request_gives_a_mesh_with_streamed_progress(make_request):
         v, f = mesh["vertices"], mesh["faces"]
     assert v.dtype == np.float32 and v.shape == (result["vertices"], 3) and np.isfinite(v).all()
     assert f.dtype == np.int32 and f.shape == (result["faces"], 3) and 0 <= f.min() and f.max() < len(v)
-    assert 0.2 < v[:, 2].mean() < 0.8  # camera frame, metres: around the hand 0.5 m in front
+    # camera frame, metres: the fixed model's blob lies inside the hand's domain ball
+    centre, radius = domain_ball(request["hand"])
+    assert np.linalg.norm(v - centre, axis=1).max() < 1.05 * radius
+    assert np.linalg.norm(v.mean(0) - centre) < 0.3 * radius
 
 
-def test_cancel_after_the_first_progress_event(make_request):
+def test_cancel_at_a_progress_point(make_request):
     request = make_request()
-    client = WorkerClient(PYTHON, request).start()
+    # a grace period longer than any gap between progress points: the worker stops itself
+    client = WorkerClient(PYTHON, request, grace_s=30).start()
     events = []
-    while not any(e["type"] == "progress" for e in events):
+    while not any(e.get("stage") == "querying rays" for e in events):
         events += client.poll()
         assert not client.done, events
         time.sleep(0.01)
@@ -80,9 +89,11 @@ def test_cancel_after_the_first_progress_event(make_request):
 
 
 def test_closing_stdin_cancels_like_a_dead_parent(make_request):
-    request = make_request()
+    request = make_request(id="r1")
     proc = subprocess.Popen([PYTHON, "-m", "ddfho.worker"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL)
+    ready = json.loads(proc.stdout.readline())
+    assert ready["type"] == "ready" and ready["pid"] == proc.pid and ready["protocol"] == PROTOCOL_VERSION
     proc.stdin.write(to_line(request).encode())
     proc.stdin.flush()
     events = []
@@ -93,14 +104,15 @@ def test_closing_stdin_cancels_like_a_dead_parent(make_request):
             break
     events += [json.loads(line) for line in proc.stdout]
     assert proc.wait(timeout=60) == 3
-    assert events[-1] == {"type": "cancelled"}
+    assert events[-1] == {"type": "cancelled", "id": "r1"}
+    assert all(e["id"] == "r1" for e in events)
     _no_leftovers(request["output"])
 
 
 @pytest.mark.parametrize("which, message", [
     ("missing", "checkpoint not found"),
     ("corrupt", "is damaged or not a ddfho checkpoint"),
-    ("empty", "too few surface points"),
+    ("empty", "found no object surface"),
 ])
 def test_bad_checkpoints_and_empty_results_are_one_line_errors(make_request, which, message):
     request = make_request(which)
@@ -133,7 +145,7 @@ def test_cli_worker_with_a_request_file(make_request, tmp_path):
     lines = done.stdout.splitlines()
     events = [parse_event(line) for line in lines]
     assert None not in events, lines  # stdout holds events only; library output went to stderr
-    assert events[0]["type"] == "started" and events[-1]["type"] == "result"
+    assert [e["type"] for e in events[:2]] == ["ready", "started"] and events[-1]["type"] == "result"
     assert os.path.isfile(request["output"])
     assert events[-1]["export"] == request["export"] and os.path.getsize(request["export"]) > 0
 

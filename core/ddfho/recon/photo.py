@@ -29,7 +29,7 @@ def report_stage(report: Report | None, stage: str) -> None:
 
 def reconstruct_mesh(image: np.ndarray, K: np.ndarray, hand_pose: dict, checkpoint=None, quality: str = "normal",
                      device: str = "cpu", frame: str = "camera", mano=None,
-                     report: Report | None = None, colour: bool = False):
+                     report: Report | None = None, load_model=None, colour: bool = False):
     """The held object's mesh: (vertices (V, 3) float64 metres, faces (F, 3) int), and
     with ``colour`` its vertex colours from the photo, (V, 4) uint8 RGBA, third
     (:mod:`ddfho.recon.colour`).  The mesh is cut back where it enters the hand.
@@ -40,9 +40,12 @@ def reconstruct_mesh(image: np.ndarray, K: np.ndarray, hand_pose: dict, checkpoi
     frame) or "hand" (the hand's frame).  Left hands are reconstructed as the mirrored
     right hand and mirrored back.  ``report(fraction, stage)`` is called at each
     progress point (:data:`STAGES`); an exception it raises stops the run there.
+    ``load_model(path, device) -> (model, cfg)`` replaces
+    :func:`ddfho.checkpoint.load_model` (the worker keeps its model between requests).
     Raises DdfhoError when the model finds no surface.
     """
-    from ddfho.checkpoint import load_model
+    if load_model is None:
+        from ddfho.checkpoint import load_model
     from ddfho.default_model import resolve_checkpoint
     from ddfho.hand import load_hand
     from ddfho.hand.mirror import mirror_faces, mirror_points
@@ -50,7 +53,7 @@ def reconstruct_mesh(image: np.ndarray, K: np.ndarray, hand_pose: dict, checkpoi
     from ddfho.recon.reconstruct import Reconstructor
 
     report_stage(report, "loading model")
-    model, cfg = load_model(resolve_checkpoint(checkpoint), map_location=device)
+    model, cfg = load_model(resolve_checkpoint(checkpoint), device)
     report_stage(report, "preparing inputs")
     hand = load_hand(mano) if mano else None
     item, ex = inference_item(image, K, hand_pose, cfg, hand=hand)

@@ -1,8 +1,10 @@
-"""The ``ddfho worker`` protocol (docs/worker.md): one JSON request, JSON events back.
+"""The ``ddfho worker`` protocol (docs/worker.md): JSON requests in, JSON events out.
 
-The request is one JSON object on the worker's first stdin line (or in a file); the
-worker answers with one JSON object per stdout line ("events").  After the request,
-the parent may send ``{"type": "cancel"}``; closing stdin means the same.
+A worker serves many requests, one at a time.  It first sends ``ready`` (its pid and
+:data:`PROTOCOL_VERSION`); the parent then writes one request per stdin line and
+reads one JSON object per stdout line ("events"), each tagged with the request's
+``id``.  During a request the parent may send ``{"type": "cancel", "id": ...}``;
+closing stdin cancels the running request and ends the worker.
 
 Numpy and the torch-free parts of ddfho only: the client imports this inside
 Blender's Python, where torch is not installed.
@@ -21,14 +23,32 @@ from ddfho.hand.pose_file import pose_from_dict
 from ddfho.quality import DEFAULT_QUALITY, QUALITIES
 from ddfho.recon.inputs import camera_from_dict
 
-#: Events after which the worker sends nothing more and exits.
+#: Bumped whenever requests or events change incompatibly; the client refuses a
+#: worker whose ``ready`` event names another version.
+PROTOCOL_VERSION = 2
+#: Events that end a request: the worker then waits for the next one.
 FINAL = ("result", "error", "cancelled")
-EVENT_TYPES = ("started", "progress", *FINAL)
+EVENT_TYPES = ("ready", "started", "progress", *FINAL)
 EXIT_OK, EXIT_ERROR, EXIT_CANCELLED = 0, 1, 3
-CANCEL = {"type": "cancel"}
 
 _REQUIRED = ("image", "K", "hand", "output")
-_OPTIONAL = {"image_size": None, "checkpoint": None, "quality": DEFAULT_QUALITY, "device": "cpu", "export": None}
+_OPTIONAL = {"id": None, "image_size": None, "checkpoint": None, "quality": DEFAULT_QUALITY, "device": "cpu",
+             "export": None}
+
+
+def cancel_message(request_id=None) -> dict:
+    """The line that cancels request ``request_id`` (None: whichever is running)."""
+    return {"type": "cancel", "id": request_id}
+
+
+def request_id(data) -> object:
+    """The ``id`` of a request (dict or JSON text), or None when it has none or is unreadable."""
+    if isinstance(data, (str, bytes)):
+        try:
+            data = json.loads(data)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            return None
+    return data.get("id") if isinstance(data, dict) else None
 
 
 @dataclass(frozen=True)
@@ -41,12 +61,14 @@ class Request:
     returns, in the OpenCV camera frame (metres, radians).  checkpoint: path, or None
     for the default model.  output: the .npz mesh to write.  export: also write the
     mesh here (camera frame; any format ``ddfho reconstruct`` writes), or None.
+    id: the parent's tag for the request (any JSON value), repeated in its events.
     """
 
     image: Path
     K: np.ndarray
     hand: dict
     output: Path
+    id: object = None
     image_size: tuple[int, int] | None = None
     checkpoint: Path | None = None
     quality: str = DEFAULT_QUALITY
@@ -101,7 +123,9 @@ def parse_request(data) -> Request:
     if not isinstance(data["device"], str) or not data["device"]:
         raise DdfhoError(f"request: 'device' must be a torch device name (cpu, cuda, cuda:1, ...), "
                          f"got {data['device']!r}")
-    return Request(image=_path(data, "image"), K=camera_from_dict({"K": data["K"]}, 0, 0, "request"),
+    if not isinstance(data["id"], (str, int, type(None))) or isinstance(data["id"], bool):
+        raise DdfhoError(f"request: 'id' must be a string or an integer, got {data['id']!r}")
+    return Request(id=data["id"], image=_path(data, "image"), K=camera_from_dict({"K": data["K"]}, 0, 0, "request"),
                    hand=pose_from_dict(data["hand"], "request: 'hand'"), output=output, image_size=size,
                    checkpoint=None if data["checkpoint"] is None else _path(data, "checkpoint"),
                    quality=data["quality"], device=data["device"],

@@ -1,8 +1,11 @@
-"""``ddfho worker``: one reconstruction in its own process, driven over pipes (docs/worker.md).
+"""``ddfho worker``: a process that serves reconstructions over pipes (docs/worker.md).
 
-Reads the request (first stdin line, or ``--request FILE``), sends events on stdout
-and watches stdin for ``{"type": "cancel"}`` or EOF (the parent died), which stops the
-run at its next progress point.  Exit codes: 0 result, 1 error, 3 cancelled.
+It sends ``ready`` and then serves JSON requests from stdin, one per line, one at a
+time, until stdin ends or it has been idle for ``--idle-timeout`` seconds.  The loaded
+model is kept between requests while their checkpoint (path and file) and device stay
+the same.  ``{"type": "cancel"}`` on stdin, or EOF (the parent died), stops the
+running request at its next progress point.  ``--request FILE`` serves one request
+from a file.  Exit code: that of the last request (0 result, 1 error, 3 cancelled).
 
 Importing this module is cheap (no torch): the CLI builds its parser from it.
 """
@@ -13,15 +16,18 @@ import argparse
 import contextlib
 import json
 import os
+import queue
 import sys
 import threading
 import time
 import traceback
 from pathlib import Path
 
+from ddfho import __version__
 from ddfho.errors import DdfhoError
 from ddfho.recon.photo import reconstruct_mesh, report_stage
-from ddfho.worker.protocol import EXIT_CANCELLED, EXIT_ERROR, EXIT_OK, event, one_line, parse_request, to_line
+from ddfho.worker.protocol import (EXIT_CANCELLED, EXIT_ERROR, EXIT_OK, PROTOCOL_VERSION, event, one_line,
+                                   parse_request, request_id, to_line)
 
 
 class Cancelled(Exception):
@@ -29,24 +35,28 @@ class Cancelled(Exception):
 
 
 class Events:
-    """Writes events, one line each, flushed at once.  A closed pipe (the parent is
-    gone) is not an error: it cancels the run."""
+    """Writes events, one line each, flushed at once, tagged with ``tag`` (the running
+    request's id).  A closed pipe (the parent is gone) is not an error: it sets
+    ``broken`` and cancels the running request."""
 
-    def __init__(self, stream, cancel: threading.Event):
+    def __init__(self, stream, cancel: threading.Event | None = None):
         self.stream = stream
-        self.cancel = cancel
+        self.cancel = cancel or threading.Event()
+        self.tag: dict = {}
+        self.broken = False
 
     def send(self, kind: str, **fields) -> None:
         try:
-            self.stream.write(to_line(event(kind, **fields)))
+            self.stream.write(to_line(event(kind, **self.tag, **fields)))
             self.stream.flush()
         except (BrokenPipeError, ValueError, OSError):
+            self.broken = True
             self.cancel.set()
 
 
 def stdin_lines(fd: int = 0):
     """Lines (bytes) from a file descriptor until EOF.  Raw reads, not ``sys.stdin``:
-    the watcher thread may still be blocked in a read when the process exits, and a
+    the reader thread may still be blocked in a read when the process exits, and a
     daemon thread holding the buffered reader's lock can abort interpreter shutdown."""
     pending = b""
     while True:
@@ -63,24 +73,61 @@ def stdin_lines(fd: int = 0):
         yield from lines
 
 
-def watch_stdin(lines, cancel: threading.Event, eof_cancels: bool) -> threading.Thread:
-    """A daemon thread that sets ``cancel`` on a cancel line of ``lines`` (or at their
-    end if ``eof_cancels``)."""
+class Inbox:
+    """Reads stdin in a daemon thread: cancel lines cancel the running request (when
+    their id is theirs or absent), other non-empty lines queue up as requests, EOF
+    cancels the running request (if ``eof_cancels``) and ends :meth:`next_request`."""
 
-    def run() -> None:
+    _EOF = object()
+
+    def __init__(self, lines, eof_cancels: bool = True):
+        self._queue: queue.Queue = queue.Queue()
+        self._lock = threading.Lock()
+        self._current: tuple[object, threading.Event] | None = None
+        self.eof_cancels = eof_cancels
+        self.closed = False
+        threading.Thread(target=self._read, args=(lines,), name="ddfho-worker-stdin", daemon=True).start()
+
+    def _read(self, lines) -> None:
         for raw in lines:
+            if not raw.strip():
+                continue
+            obj = None
             with contextlib.suppress(ValueError):
                 obj = json.loads(raw)
-                if isinstance(obj, dict) and obj.get("type") == "cancel":
-                    break
-        else:
-            if not eof_cancels:
-                return
-        cancel.set()
+            if isinstance(obj, dict) and obj.get("type") == "cancel":
+                with self._lock:
+                    if self._current is not None and obj.get("id") in (None, self._current[0]):
+                        self._current[1].set()
+                continue
+            self._queue.put(raw)
+        with self._lock:
+            self.closed = True
+            if self.eof_cancels and self._current is not None:
+                self._current[1].set()
+        self._queue.put(self._EOF)
 
-    thread = threading.Thread(target=run, name="ddfho-worker-stdin", daemon=True)
-    thread.start()
-    return thread
+    def next_request(self, timeout: float | None = None):
+        """The next request line (bytes), or None at EOF or after ``timeout`` s idle."""
+        try:
+            item = self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+        return None if item is self._EOF else item
+
+    def begin(self, rid) -> threading.Event:
+        """The cancel flag of the request ``rid`` that starts now (set at once if stdin
+        already ended and EOF cancels)."""
+        cancel = threading.Event()
+        with self._lock:
+            self._current = (rid, cancel)
+            if self.closed and self.eof_cancels:
+                cancel.set()
+        return cancel
+
+    def end(self) -> None:
+        with self._lock:
+            self._current = None
 
 
 @contextlib.contextmanager
@@ -104,6 +151,49 @@ def event_stream():
             stream.close()
 
 
+class ModelCache:
+    """The last loaded model, kept while the checkpoint file (path, size, modification
+    time) and the device stay the same; ``loaded`` says whether the last
+    :meth:`load` read the file, ``seconds`` how long that took."""
+
+    def __init__(self):
+        self._key = None
+        self._value = None
+        self.loaded = False
+        self.seconds = 0.0
+
+    def load(self, path, device: str):
+        from ddfho.checkpoint import load_model
+
+        path = Path(path)
+        try:
+            st = path.stat()
+            key = (str(path.resolve()), st.st_size, st.st_mtime_ns, str(device))
+        except OSError:
+            key = None  # let load_model give its one-line error
+        if key is not None and key == self._key:
+            self.loaded = False
+            return self._value
+        self._key = self._value = None  # free the old model before the new one loads
+        t0 = time.monotonic()
+        value = load_model(path, map_location=device)
+        self.loaded, self.seconds = True, time.monotonic() - t0
+        self._key, self._value = key, value
+        return value
+
+
+def preload() -> None:
+    """Import torch and the reconstruction code while no request is waiting (a thread
+    started with the worker), so that a worker started ahead of time (the add-on's
+    "Start Worker at Once") serves its first request without the imports."""
+    with contextlib.suppress(Exception):  # a broken install is reported by the request itself
+        import ddfho.checkpoint  # noqa: F401
+        import ddfho.model.factory  # noqa: F401
+        import ddfho.recon.inputs  # noqa: F401
+        import ddfho.recon.reconstruct  # noqa: F401
+        from ddfho.data import items  # noqa: F401 - builds the model's inputs
+
+
 def write_mesh_npz(path: Path, vertices, faces) -> Path:
     """Write ``vertices`` (V, 3) float32 and ``faces`` (F, 3) int32 to an .npz, atomically."""
     import numpy as np
@@ -115,10 +205,13 @@ def write_mesh_npz(path: Path, vertices, faces) -> Path:
     return path
 
 
-def serve(request_text, events: Events, cancel: threading.Event) -> int:
-    """Run one request (its JSON text or object), sending progress and the final event;
-    returns the exit code."""
+def serve(request_text, events: Events, cancel: threading.Event, models: ModelCache | None = None) -> int:
+    """Run one request (its JSON text or object), sending ``started``, progress and the
+    final event; returns the exit code.  ``models`` keeps the model for the next request."""
     t0 = time.monotonic()
+    models = models if models is not None else ModelCache()
+    events.tag = {"id": request_id(request_text)}
+    events.cancel = cancel
 
     def report(fraction: float, stage: str) -> None:
         if cancel.is_set():
@@ -126,6 +219,7 @@ def serve(request_text, events: Events, cancel: threading.Event) -> int:
         events.send("progress", fraction=round(float(fraction), 4), stage=stage)
 
     try:
+        events.send("started", pid=os.getpid())
         request = parse_request(request_text)
         report_stage(report, "reading inputs")
         if not request.image.is_file():
@@ -134,8 +228,9 @@ def serve(request_text, events: Events, cancel: threading.Event) -> int:
 
         image = load_rgb(request.image)
         request.check_image(image.shape[1], image.shape[0])
+        models.loaded = False
         verts, faces = reconstruct_mesh(image, request.K, request.hand, request.checkpoint, quality=request.quality,
-                                        device=request.device, frame="camera", report=report)
+                                        device=request.device, frame="camera", report=report, load_model=models.load)
         report_stage(report, "writing mesh")
         extra = {}
         if request.export is not None:
@@ -144,7 +239,8 @@ def serve(request_text, events: Events, cancel: threading.Event) -> int:
             extra["export"] = str(write_mesh(request.export, verts, faces).resolve())
         path = write_mesh_npz(request.output, verts, faces)
         events.send("result", mesh=str(path.resolve()), vertices=len(verts), faces=len(faces),
-                    seconds=round(time.monotonic() - t0, 3), **extra)
+                    seconds=round(time.monotonic() - t0, 3), model_loaded=models.loaded,
+                    model_seconds=round(models.seconds if models.loaded else 0.0, 3), **extra)
         return EXIT_OK
     except (Cancelled, KeyboardInterrupt):
         events.send("cancelled")
@@ -156,6 +252,8 @@ def serve(request_text, events: Events, cancel: threading.Event) -> int:
         traceback.print_exc(file=sys.stderr)
         events.send("error", message=one_line(f"{type(exc).__name__}: {exc}"))
         return EXIT_ERROR
+    finally:
+        events.tag = {}
 
 
 def check() -> int:
@@ -204,11 +302,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _work(args: argparse.Namespace) -> int:
-    cancel = threading.Event()
     with event_stream() as stream:
-        events = Events(stream, cancel)
-        events.send("started", pid=os.getpid())
-        stdin = stdin_lines(0)
+        events = Events(stream)
+        events.send("ready", pid=os.getpid(), protocol=PROTOCOL_VERSION, ddfho=__version__)
+        threading.Thread(target=preload, name="ddfho-worker-preload", daemon=True).start()
+        models = ModelCache()
         if args.request:
             try:
                 request = Path(args.request).read_text()
@@ -216,27 +314,33 @@ def _work(args: argparse.Namespace) -> int:
                 events.send("error", message=one_line(f"cannot read the request file {args.request} ({exc})"))
                 return EXIT_ERROR
             # stdin may be /dev/null here: only a cancel line stops the run.
-            watch_stdin(stdin, cancel, eof_cancels=False)
-        else:
-            request = next(stdin, b"")
-            if not request.strip():
-                events.send("error", message="no request: send one JSON request line on stdin or pass --request FILE")
-                return EXIT_ERROR
-            watch_stdin(stdin, cancel, eof_cancels=True)
-        return serve(request, events, cancel)
+            inbox = Inbox(stdin_lines(0), eof_cancels=False)
+            return serve(request, events, inbox.begin(request_id(request)), models)
+        inbox = Inbox(stdin_lines(0))
+        code = EXIT_OK
+        while not events.broken:
+            request = inbox.next_request(timeout=args.idle_timeout or None)
+            if request is None:  # EOF, or idle for too long
+                break
+            code = serve(request, events, inbox.begin(request_id(request)), models)
+            inbox.end()
+        return code
 
 
-DESCRIPTION = ("Reconstruct one object in this process: a JSON request on stdin (or --request FILE), "
-               "JSON events on stdout, {\"type\": \"cancel\"} or EOF on stdin stops it (docs/worker.md).")
+DESCRIPTION = ("Serve reconstructions in this process: JSON requests on stdin, one per line (or one in "
+               "--request FILE), JSON events on stdout; {\"type\": \"cancel\"} on stdin stops the running one, "
+               "EOF stops the worker (docs/worker.md).")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--request", metavar="FILE", help="read the request from FILE instead of the first stdin line")
+    mode.add_argument("--request", metavar="FILE", help="serve the one request in FILE, then exit")
     mode.add_argument("--check", action="store_true",
                       help="print versions; exit 0 if torch and the model code import (interpreter check)")
     mode.add_argument("--register", action="store_true",
                       help="record this interpreter as the worker Python for the Blender add-on")
+    parser.add_argument("--idle-timeout", type=float, default=0.0, metavar="S",
+                        help="exit after S seconds without a request (default 0: wait until stdin ends)")
 
 
 def build_parser(prog: str = "ddfho worker") -> argparse.ArgumentParser:
