@@ -122,17 +122,18 @@ def test_seams_are_merged_and_small_hole_filled(tmp_path):
     assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
 
 
-def test_big_opening_is_kept_and_flagged(tmp_path, caplog):
+def test_big_opening_is_rebuilt_as_a_closed_shell(tmp_path, caplog):
     sphere = trimesh.creation.icosphere(3, radius=0.05)
     keep = sphere.triangles_center[:, 2] < 0.02  # a bowl-like cap with a wide opening
     sphere.update_faces(keep)
     sphere.remove_unreferenced_vertices()
     path = _write(sphere, tmp_path / "open.obj")
-    with caplog.at_level(logging.WARNING, logger="ddfho.shapes"):
+    with caplog.at_level(logging.INFO, logger="ddfho.shapes"):
         obj = load_object(path, category="bowl")
-    assert not obj.watertight
-    assert len(obj.faces) == len(sphere.faces)
-    assert any("open.obj" in r.getMessage() and "watertight=False" in r.getMessage() for r in caplog.records)
+    assert obj.watertight and obj.rebuilt == "open"
+    mesh = obj.to_trimesh()
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    assert any("open.obj" in r.getMessage() and "rebuilt" in r.getMessage() for r in caplog.records)
     assert _centred(obj)
 
 

@@ -24,7 +24,13 @@ class ObjectMesh:
         instance_id: a name for this instance (e.g. ``"bottle-42"`` or a file stem).
         symmetry: the best reflective plane (:func:`ddfho.shapes.find_symmetry`), or None.
         source: ``"procedural"`` or the path of the user file it was loaded from.
-        watertight: False only for a user mesh that stayed open after repair.
+        watertight: always True for what ddfho builds (kept for older callers).
+        rebuilt: why a user mesh was rebuilt volumetrically (``"open"``,
+            ``"overlapping parts"``, ...; :mod:`ddfho.shapes.watertight`), or None.
+        surface: the file's own appearance per face corner
+            (:class:`ddfho.shapes.surface.ObjectSurface`), or None (procedural look).
+        file_to_object: (4, 4) similarity taking the user file's coordinates to
+            ``vertices`` (up axis turned, centred, scaled), or None (procedural).
     """
 
     vertices: np.ndarray
@@ -34,6 +40,9 @@ class ObjectMesh:
     symmetry: Symmetry | None
     source: str
     watertight: bool = True
+    rebuilt: str | None = None
+    surface: object | None = None
+    file_to_object: np.ndarray | None = None
 
     def __post_init__(self):
         self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float64)

@@ -59,26 +59,33 @@ def fill_small_holes(mesh, max_perimeter: float) -> int:
     return len(new_faces)
 
 
-def repair(mesh):
+def repair(mesh, return_source: bool = False):
     """Return a cleaned copy of a trimesh: textures/normals dropped, duplicate vertices
     merged, degenerate and duplicate faces removed, small holes closed, winding made
     consistent and normals outward where the mesh is closed.
+
+    With ``return_source``, also (F,) int64: the input face each output face is (its
+    winding may be flipped), -1 for faces added to close holes.
 
     Never raises for a bad (but readable) mesh; check ``is_watertight`` afterwards.
     """
     import trimesh
 
     m = trimesh.Trimesh(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64), process=False)
+    source = np.arange(len(m.faces))
     m.merge_vertices()
-    m.update_faces(m.nondegenerate_faces())
-    m.update_faces(m.unique_faces())
+    for which in ("nondegenerate_faces", "unique_faces"):
+        keep = getattr(m, which)()
+        m.update_faces(keep)
+        source = source[keep]
     m.remove_unreferenced_vertices()
     if len(m.faces) == 0:
-        return m
+        return (m, source) if return_source else m
     if not m.is_watertight:
         trimesh.repair.fill_holes(m)
         diagonal = float(np.linalg.norm(m.extents))
         if not m.is_watertight and fill_small_holes(m, SMALL_HOLE_FRACTION * diagonal):
             m.merge_vertices()
+    source = np.concatenate([source, np.full(len(m.faces) - len(source), -1, dtype=np.int64)])
     trimesh.repair.fix_normals(m, multibody=True)
-    return m
+    return (m, source) if return_source else m

@@ -39,10 +39,12 @@ class ObjectSource:
         directory: a folder of user meshes instead (exclusive with ``categories``).
         category: category of every mesh in ``directory``; default: each file's
             parent-folder name when it names a category.
+        up, scale: the folder's up axis and units (:func:`ddfho.shapes.load_object`).
     """
 
     def __init__(self, categories: Sequence[str] | None = None, *, directory: str | os.PathLike | None = None,
-                 category: str | None = None):
+                 category: str | None = None, up: str = "z", scale=None):
+        self.up, self.scale = up, scale
         if directory is not None:
             if categories is not None:
                 raise DdfhoError("give ObjectSource either categories (procedural) or directory (user meshes), not both")
@@ -68,8 +70,9 @@ class ObjectSource:
         return cls(categories)
 
     @classmethod
-    def from_directory(cls, directory: str | os.PathLike, category: str | None = None) -> ObjectSource:
-        return cls(directory=directory, category=category)
+    def from_directory(cls, directory: str | os.PathLike, category: str | None = None, up: str = "z",
+                       scale=None) -> ObjectSource:
+        return cls(directory=directory, category=category, up=up, scale=scale)
 
     @property
     def is_procedural(self) -> bool:
@@ -93,7 +96,7 @@ class ObjectSource:
         from ddfho.shapes.user_mesh import load_object
 
         path = self.files[index % len(self.files)]
-        obj = load_object(path, category=self.category, rng=self._rng(index, seed))
+        obj = load_object(path, category=self.category, rng=self._rng(index, seed), up=self.up, scale=self.scale)
         # unique within the folder: "can/a.obj" -> "can-a" (a file at the top keeps its stem)
         obj.instance_id = "-".join(path.relative_to(self.directory).with_suffix("").parts)
         return obj
