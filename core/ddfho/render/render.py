@@ -172,7 +172,7 @@ def _labels(index: np.ndarray) -> np.ndarray:
 def render_sample(hand_mesh, object_mesh, K, width: int, height: int, R=None, t=None,
                   appearance: Appearance | None = None, samples: int = 16, device: str = "auto",
                   denoise: bool = False, rng: np.random.Generator | None = None,
-                  keep_scene: bool = False) -> RenderResult:
+                  keep_scene: bool = False, object_surface=None) -> RenderResult:
     """Render rgb, segmentation, depth and the full object mask of one sample.
 
     Args:
@@ -187,6 +187,8 @@ def render_sample(hand_mesh, object_mesh, K, width: int, height: int, R=None, t=
         samples, device, denoise: see :func:`ddfho.render.cycles.configure_cycles`.
         keep_scene: leave the built scene in Blender (for inspection); by default
             Blender is reset to factory-empty afterwards, also on errors.
+        object_surface: the object file's own look (see :func:`build_scene`); None:
+            the appearance's procedural object material.
 
     Returns:
         :class:`RenderResult`.
@@ -207,7 +209,8 @@ def render_sample(hand_mesh, object_mesh, K, width: int, height: int, R=None, t=
 
     try:
         t0 = time.perf_counter()
-        built = build_scene(hand_mesh, object_mesh, K, width, height, R, t, appearance)
+        built = build_scene(hand_mesh, object_mesh, K, width, height, R, t, appearance,
+                            object_surface=object_surface)
         scene = built.scene
         t0 = lap("scene", t0)
         used = configure_cycles(scene, samples=samples, device=device, denoise=denoise)

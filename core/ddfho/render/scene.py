@@ -339,7 +339,7 @@ def _light(bpy, scene, spec: LightSpec, index: int, center_w: np.ndarray, R: np.
 # --------------------------------------------------------------------------- public
 
 def build_scene(hand_mesh, object_mesh, K, width: int, height: int, R=None, t=None,
-                appearance: Appearance | None = None, reset: bool = True) -> BuiltScene:
+                appearance: Appearance | None = None, reset: bool = True, object_surface=None) -> BuiltScene:
     """Reset Blender and build one sample's scene (Cycles settings are separate:
     :func:`ddfho.render.cycles.configure_cycles`).
 
@@ -352,6 +352,9 @@ def build_scene(hand_mesh, object_mesh, K, width: int, height: int, R=None, t=No
             zero, i.e. the meshes are given in the OpenCV camera frame (ObMan).
         appearance: the random look; default: :func:`sample_appearance` of a fresh generator.
         reset: start from ``read_factory_settings(use_empty=True)`` (leave True).
+        object_surface: the object file's own texture / vertex colours
+            (:class:`ddfho.shapes.surface.ObjectSurface`, aligned with ``object_mesh``'s
+            faces) used instead of the procedural object material; None: procedural.
     """
     K, width, height, R, t = check_camera(K, width, height, R, t)
     hv, hf = as_mesh(hand_mesh, "hand_mesh")
@@ -388,7 +391,12 @@ def build_scene(hand_mesh, object_mesh, K, width: int, height: int, R=None, t=No
     hand = _new_mesh_object(bpy, "ddfho_hand", hv, hf, hand_coll, HAND)
     obj = _new_mesh_object(bpy, "ddfho_object", ov, of, obj_coll, OBJECT)
     hand.data.materials.append(_skin_material(bpy, appearance.skin))
-    obj.data.materials.append(_object_material(bpy, appearance.object_material))
+    own = None
+    if object_surface is not None:
+        from ddfho.render.object_material import object_surface_material
+
+        own = object_surface_material(bpy, obj, object_surface, appearance.object_material, ensure_nodes, _set_input)
+    obj.data.materials.append(own or _object_material(bpy, appearance.object_material))
 
     allv = np.concatenate([hv, ov])
     center = 0.5 * (allv.min(0) + allv.max(0))
