@@ -1,12 +1,16 @@
-"""Seconds from image to mesh on this machine (`ddfho reconstruct` path, CPU).
+"""Seconds from image to mesh on this machine (`ddfho reconstruct` path, CPU), the
+depth-fusion meshing and the earlier voxel closing timed side by side in one run.
 
     .venv/bin/python bench/reconstruct.py --data DIR [--checkpoint CK | --config configs/cpu.yaml]
-        [--quality draft|normal|high] [--n 3]
+        [--quality draft|normal|high] [--n 3] [--threads 2]
 
-Times, per sample of the dataset's test (else train) split: building the inputs
-(crop, hand frames), encoding the image, querying the DDF rays, meshing, and the
-total.  Without a checkpoint a randomly initialised model of the config is timed
-(its query cost is the same; meshing is timed on a sphere of points instead).
+Per sample of the dataset's test (else train) split and per meshing (each with its own
+query rays: the fusion's object-centred views, the closing's full-ball grids): building
+the inputs (crop, hand frames, the hand's mesh), encoding the image, querying the DDF,
+meshing (with the hand cut-back), and the total; then the median of each.  Also the
+volume of the mesh inside the hand's mesh before and after the cut-back (cm³), and the
+faces.  Without a checkpoint a randomly initialised model of the config is timed (its
+query cost is the same; its meshes are not meaningful).
 """
 
 from __future__ import annotations
@@ -25,9 +29,12 @@ def main() -> None:
     from ddfho.checkpoint import load_model
     from ddfho.config import load_config
     from ddfho.data.factory import build_dataset
+    from ddfho.errors import DdfhoError
     from ddfho.model.factory import build_model, count_parameters
+    from ddfho.recon.fusion import mesh_from_views, view_grids
+    from ddfho.recon.hygiene import hand_mesh_normalised, penetration_volume
     from ddfho.recon.meshing import mesh_from_points
-    from ddfho.recon.reconstruct import QUALITY, Reconstructor
+    from ddfho.recon.reconstruct import COARSE, QUALITY, Reconstructor
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", required=True)
@@ -35,7 +42,9 @@ def main() -> None:
     p.add_argument("--config", default="configs/cpu.yaml")
     p.add_argument("--quality", default="draft", choices=tuple(QUALITY))
     p.add_argument("--n", type=int, default=3)
+    p.add_argument("--threads", type=int, default=2)
     args = p.parse_args()
+    torch.set_num_threads(args.threads)
     if args.checkpoint:
         model, cfg = load_model(args.checkpoint)
     else:
@@ -44,31 +53,65 @@ def main() -> None:
     ds = build_dataset(args.data, "test", cfg, train=False)
     if len(ds) == 0:  # tiny sets may have no test samples
         ds = build_dataset(args.data, "train", cfg, train=False)
-    rec = Reconstructor(model, cfg, quality=args.quality)
-    stages: dict[str, list[float]] = {}
+    recs = {m: Reconstructor(model, cfg, quality=args.quality, meshing=m) for m in ("fusion", "closing")}
+    stages: dict[str, dict[str, list[float]]] = {m: {} for m in recs}
+    extra: dict[str, list] = {"faces_fusion": [], "faces_closing": [], "pen_before": [], "pen_after": [],
+                              "pen_closing": []}
+    scale_cm3 = None
+    rays: dict[str, list[int]] = {m: [] for m in recs}
+    n_coarse = len(view_grids(*COARSE).origins)
+    with torch.no_grad():  # warm-up: the first forward pass allocates; time neither method with it
+        recs["fusion"].query_views(ds.get(0, extras=False))
     for i in range(min(args.n, len(ds))):
-        t0 = time.perf_counter()
-        item = ds.get(i, extras=False)
-        t1 = time.perf_counter()
-        with torch.no_grad():
-            rec.model.encode_image({k: v[None] for k, v in item.items() if isinstance(v, torch.Tensor)})
-        t2 = time.perf_counter()
-        points = rec.surface_points_n(item)  # encodes again + queries
-        t3 = time.perf_counter()
-        if len(points) < 200:  # an untrained model: time the meshing on a sphere of as many points as rays hit
-            points = np.random.default_rng(0).normal(size=(20000, 3))
-            points = 0.3 * points / np.linalg.norm(points, axis=1, keepdims=True)
-        mesh_from_points(points, resolution=rec.resolution)
-        t4 = time.perf_counter()
-        for k, v in (("inputs", t1 - t0), ("encode", t2 - t1), ("query", t3 - t2 - (t2 - t1)), ("mesh", t4 - t3),
-                     ("total", t4 - t0 - (t2 - t1))):
-            stages.setdefault(k, []).append(v)
-    views, grid, res = QUALITY[args.quality]
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch "
-          f"{torch.__version__} ({torch.get_num_threads()} threads)")
-    print(f"model {cfg.name}: {count_parameters(model) / 1e6:.2f}M parameters, quality {args.quality} "
-          f"({views} views x {grid}^2 = {views * grid * grid} rays, meshing {res}^3)")
-    print("median seconds: " + ", ".join(f"{k} {statistics.median(v):.2f}" for k, v in stages.items()))
+        order = list(recs.items())
+        for meshing, rec in order if i % 2 == 0 else order[::-1]:  # alternating: both see the same load
+            t0 = time.perf_counter()
+            item = ds.get(i, extras=False)
+            hand = hand_mesh_normalised(ds.builder, ds.observed_record(i))
+            t1 = time.perf_counter()
+            with torch.no_grad():
+                rec.model.encode_image({k: v[None] for k, v in item.items() if isinstance(v, torch.Tensor)})
+            t2 = time.perf_counter()
+            grids, vis, dist = rec.query_views(item)  # encodes again + queries
+            t3 = time.perf_counter()
+            rays[meshing].append(len(grids.origins) + (n_coarse if meshing == "fusion" else 0))
+            try:
+                if meshing == "fusion":
+                    mesh = mesh_from_views(grids, vis, dist, resolution=rec.resolution, threshold=rec.threshold,
+                                           hand=hand, max_faces=rec.max_faces)
+                else:
+                    mesh = mesh_from_points(rec._points(grids, vis, dist), resolution=rec.resolution)
+            except DdfhoError as exc:
+                print(f"sample {i} ({meshing}): {exc}")
+                mesh = None
+            t4 = time.perf_counter()
+            for k, v in (("inputs", t1 - t0), ("encode", t2 - t1), ("query", t3 - t2 - (t2 - t1)),
+                         ("mesh", t4 - t3), ("total", t4 - t0 - (t2 - t1))):
+                stages[meshing].setdefault(k, []).append(v)
+            if mesh is None:
+                continue
+            extra[f"faces_{meshing}"].append(len(mesh.faces))
+            n2h = np.linalg.inv(item["hand_to_norm"].double().numpy())
+            scale_cm3 = abs(np.linalg.det(n2h[:3, :3])) * 1e6  # normalised units³ -> cm³
+            step = 0.01  # normalised units (2 mm)
+            if meshing == "fusion":
+                extra["pen_after"].append(penetration_volume(mesh.vertices, mesh.faces, *hand, step) * scale_cm3)
+                before = mesh_from_views(grids, vis, dist, resolution=rec.resolution, threshold=rec.threshold,
+                                         max_faces=rec.max_faces)
+                extra["pen_before"].append(penetration_volume(before.vertices, before.faces, *hand, step) * scale_cm3)
+            else:
+                extra["pen_closing"].append(penetration_volume(mesh.vertices, mesh.faces, *hand, step) * scale_cm3)
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load "
+          f"{os.getloadavg()[0]:.1f}, torch {torch.__version__} ({torch.get_num_threads()} threads)")
+    print(f"model {cfg.name}: {count_parameters(model) / 1e6:.2f}M parameters, quality {args.quality}")
+    for meshing, rec in recs.items():
+        print(f"{meshing}: {statistics.median(rays[meshing]):.0f} query rays (median), meshing {rec.resolution} "
+              f"voxels; median seconds: "
+              + ", ".join(f"{k} {statistics.median(v):.2f}" for k, v in stages[meshing].items()))
+    for k, v in extra.items():
+        if v:
+            print(f"{k}: median {statistics.median(v):.3g}, mean {np.mean(v):.3g} "
+                  f"({'faces' if k.startswith('faces') else 'cm³ inside the hand'}, {len(v)} samples)")
 
 
 if __name__ == "__main__":

@@ -31,9 +31,10 @@ N_SURFACE = 12000
 def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, split: str = "test",
              pose_noise: float = 0.0, limit: int | None = None, quality: str = "normal", device: str = "cpu",
              progress: bool = True, data_kind: str = "auto", hand=None, seed: int = 0,
-             meshing: str = "fusion") -> dict:
+             meshing: str = "fusion", every: int = 1) -> dict:
     """Evaluate ``checkpoint`` on a split (module docstring); ``meshing``: "fusion" (the
-    default) or "closing" (the earlier meshing, for comparison)."""
+    default) or "closing" (the earlier meshing, for comparison); ``every``: score only
+    every ``every``-th sample of the split (a documented subset, e.g. 4), then ``limit``."""
     from ddfho.checkpoint import load_model
     from ddfho.data.factory import build_dataset
     from ddfho.metrics import evaluate_points, normal_angle, sample_surface
@@ -44,7 +45,11 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
     model, cfg = load_model(checkpoint, map_location=device)
     dataset = build_dataset(data_dir, split, cfg, train=False, kind=data_kind, hand=hand, pose_noise=pose_noise,
                             seed=seed)
-    n = len(dataset) if limit is None else min(limit, len(dataset))
+    every = int(every)
+    if every < 1:
+        raise DdfhoError(f"every must be a positive sample stride, got {every}")
+    indices = list(range(0, len(dataset), every))
+    n = len(indices) if limit is None else min(limit, len(indices))
     if n == 0:
         raise DdfhoError(f"{data_dir} has no '{split}' samples to evaluate")
     recon = Reconstructor(model, cfg, quality=quality, device=device, meshing=meshing)
@@ -54,7 +59,7 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
         signature = {"checkpoint": str(Path(checkpoint).resolve()), "checkpoint_bytes": stat.st_size,
                      "checkpoint_mtime_ns": stat.st_mtime_ns, "data": str(Path(data_dir).resolve()),
                      "split": split, "quality": quality, "pose_noise": pose_noise, "seed": seed,
-                     "meshing": meshing}
+                     "meshing": meshing, "every": every}
         partial = _Partial(out / PARTIAL_NAME, signature)
         rows = partial.rows()
         bar = None
@@ -63,7 +68,7 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
 
             bar = tqdm(total=n, initial=min(len(rows), n), unit="sample", desc=f"evaluate {split}",
                        dynamic_ncols=True)
-        for i in range(len(rows), n):
+        for i in indices[len(rows):n]:
             start = time.perf_counter()
             item = dataset.get(i, extras=False)
             gt_v, gt_f, cam_to_hand = dataset.ground_truth(i)
