@@ -132,6 +132,14 @@ def missing_bones(armature_obj, include_tips: bool = False) -> list[str]:
     return [n for n in names if n not in armature_obj.data.bones]
 
 
+def require_bones(armature_obj) -> None:
+    """Raise a one-line DdfhoError naming the MANO bones ``armature_obj`` lacks, if any."""
+    missing = missing_bones(armature_obj)
+    if missing:
+        raise DdfhoError(f"the armature '{armature_obj.name}' lacks the bones {', '.join(missing)}; use a hand from "
+                         "Add Hand or rename the bones as in the SMPL-X add-on (right_wrist, right_index1, ...)")
+
+
 def _rest_matrices(armature_obj) -> dict[str, np.ndarray]:
     return {b.name: _np(b.matrix_local) for b in armature_obj.data.bones}
 
@@ -164,10 +172,7 @@ def read_pose(armature_obj, camera_obj, template_joints=None) -> dict:
     """
     _require_type(armature_obj, "ARMATURE", "armature")
     _require_type(camera_obj, "CAMERA", "camera")
-    missing = missing_bones(armature_obj)
-    if missing:
-        raise DdfhoError(f"armature {armature_obj.name!r} lacks bone(s) {', '.join(missing)}; "
-                         "add them or create a new hand rig")
+    require_bones(armature_obj)
     root = _pose_bone(armature_obj, ap.ROOT_BONE)
     root_matrix = None
     if root.parent is not None:  # a hand inside a body rig: its posed matrix needs the parents

@@ -25,7 +25,6 @@ import argparse
 import importlib
 import importlib.util
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -36,7 +35,7 @@ FORMATS = ("ply", "obj", "glb", "stl")
 def build_parser() -> argparse.ArgumentParser:
     from ddfho.quality import DEFAULT_QUALITY, QUALITIES
 
-    p = argparse.ArgumentParser(prog="ddfho_addon.batch", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="ddfho batch", description=__doc__.split("\n\n")[0])
     p.add_argument("--manifest", required=True, help="JSON-lines file, one item per line")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     p.add_argument("--scene", metavar="BLEND", help="open this .blend first (the bpy module has no -b FILE)")
@@ -141,10 +140,7 @@ def item_inputs(item: dict, name: str, root: Path, scene, quality: str):
         arm = objects.get(str(item["armature"]))
         if arm is None or arm.type != "ARMATURE":
             raise DdfhoError(f"the scene has no armature named '{item['armature']}'")
-        missing = hand_rig.missing_bones(arm)
-        if missing:
-            raise DdfhoError(f"the armature '{arm.name}' lacks the bones {', '.join(missing)}")
-        hand = hand_rig.read_pose(arm, cam)
+        hand = hand_rig.read_pose(arm, cam)  # checks the bones
     else:
         for key in ("hand", "camera"):
             if key not in item:
@@ -167,8 +163,9 @@ def _settings(args, context):
     return s
 
 
-def run_item(context, item, name, root, args, settings, out_dir: Path) -> dict:
-    """Reconstruct one item and add it to the scene; returns its report entry."""
+def run_item(context, item, name, root, args, settings, out_dir: Path, pool=None) -> dict:
+    """Reconstruct one item (on ``pool``'s worker) and add it to the scene; returns its
+    report entry."""
     import bpy
 
     job_mod = importlib.import_module(f"{__package__}.job")
@@ -179,13 +176,15 @@ def run_item(context, item, name, root, args, settings, out_dir: Path) -> dict:
     try:
         inputs, camera = item_inputs(item, name, root, context.scene, args.quality)
         export = out_dir / f"{name}.{args.format}"
-        job = job_mod.ReconstructionJob(inputs, settings, export_path=str(export))
+        job = job_mod.ReconstructionJob(inputs, settings, export_path=str(export), pool=pool)
         try:
             job.start()
             job.wait(on_event=job_mod.print_progress(f"  [{name}] "))
+            entry["worker_pid"] = job.worker_pid
             if job.error or job.cancelled:
                 raise RuntimeError(job.error or "cancelled")
             vertices, faces = job.mesh()
+            entry.update(worker_seconds=job.result.get("seconds"), model_loaded=job.result.get("model_loaded"))
         finally:
             job.close()
         coll = bpy.data.collections.new(f"DDF-HO {name}")
@@ -210,15 +209,20 @@ def run_item(context, item, name, root, args, settings, out_dir: Path) -> dict:
     return entry
 
 
-def _write_json_atomic(path: Path, data) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, path)
+def _run_and_say(context, item, name, root, args, settings, out_dir, pool) -> dict:
+    entry = run_item(context, item, name, root, args, settings, out_dir, pool)
+    if entry["status"] == "ok":
+        print(f"ddfho batch: '{name}' done in {entry['seconds']} s: {entry['mesh']}", flush=True)
+    else:
+        print(f"ddfho batch: '{name}' FAILED (manifest line {entry['line']}): {entry['error']}", flush=True)
+    return entry
 
 
 def main(argv: list[str] | None = None) -> int:
     import bpy
     from ddfho.errors import DdfhoError
+    from ddfho.io_utils import atomic_path
+    from ddfho.worker.client import WorkerPool
 
     args = build_parser().parse_args(argv)
     out_dir = Path(args.out)
@@ -237,19 +241,19 @@ def main(argv: list[str] | None = None) -> int:
     settings = _settings(args, context)
     names = _unique_names(items)
     report = []
-    for k, (item, name) in enumerate(zip(items, names), 1):
-        print(f"ddfho batch: item {k}/{len(items)} '{name}'", flush=True)
-        entry = run_item(context, item, name, manifest.parent, args, settings, out_dir)
-        report.append(entry)
-        if entry["status"] == "ok":
-            print(f"ddfho batch: '{name}' done in {entry['seconds']} s: {entry['mesh']}", flush=True)
-        else:
-            print(f"ddfho batch: '{name}' FAILED (manifest line {entry['line']}): {entry['error']}", flush=True)
+    pool = WorkerPool(idle_timeout_s=0)  # one worker (and one model load) for every item
+    try:
+        for k, (item, name) in enumerate(zip(items, names), 1):
+            print(f"ddfho batch: item {k}/{len(items)} '{name}'", flush=True)
+            report.append(_run_and_say(context, item, name, manifest.parent, args, settings, out_dir, pool))
+    finally:
+        pool.stop(wait=10)
     failed = [e for e in report if e["status"] != "ok"]
     blend = out_dir / "results.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend.resolve()), copy=True)
-    _write_json_atomic(out_dir / "report.json", {"items": report, "ok": len(report) - len(failed),
-                                                 "failed": len(failed)})
+    with atomic_path(out_dir / "report.json") as tmp:
+        tmp.write_text(json.dumps({"items": report, "ok": len(report) - len(failed), "failed": len(failed)},
+                                  indent=2) + "\n")
     print(f"ddfho batch: {len(report) - len(failed)} of {len(report)} items ok; {blend}; report {out_dir / 'report.json'}")
     return 1 if failed else 0
 

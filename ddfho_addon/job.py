@@ -22,8 +22,9 @@ from ddfho.geometry.blender_camera import opencv_from_blender_matrix_world
 
 from . import armature as hand_rig
 from . import scene_camera
+from .reference_image import panel_image, read_image_size
 from .preferences import WorkerSettings
-from .worker_launch import resolve_python
+from .worker_launch import resolve_python, shared_pool
 
 COLLECTION_NAME = "DDF-HO"
 MATERIAL_NAME = "DDF-HO Object"
@@ -48,49 +49,22 @@ class JobInputs:
     temp_files: list[str] = field(default_factory=list)  # copies made for packed images
 
 
-def read_image_size(path: str) -> tuple[int, int]:
-    """(W, H) of an image file, read with Blender's ImBuf (creates no data-block).
-
-    Raises:
-        DdfhoError: when the file is missing or not a readable image.
-    """
-    import imbuf
-
-    if not path:
-        raise DdfhoError("no reference image: choose an image file or a loaded image in the DDF-HO panel")
-    if not os.path.isfile(path):
-        raise DdfhoError(f"the reference image {path} does not exist; choose an existing image file")
-    try:
-        buf = imbuf.load(path)
-    except (OSError, ValueError, RuntimeError) as exc:
-        raise DdfhoError(f"cannot read the reference image {path} ({exc}); use a PNG or JPEG file") from None
-    try:
-        w, h = buf.size
-    finally:
-        buf.free()
-    if w < 8 or h < 8:
-        raise DdfhoError(f"the reference image {path} is only {w}x{h} px; use a real photo")
-    return int(w), int(h)
-
-
 def _image_file(props) -> tuple[str, str, list[str]]:
-    """(path, display name, temporary files) of the panel's reference image."""
-    if props.image_source == "IMAGE":
-        img = props.image
-        if img is None:
-            raise DdfhoError("no reference image: pick a loaded image in the DDF-HO panel (or switch to File)")
-        path = bpy.path.abspath(img.filepath, library=img.library) if img.filepath else ""
-        if img.packed_file is None and path and os.path.isfile(path):
-            return path, Path(img.name).stem, []
-        if not img.has_data and img.packed_file is None:
-            raise DdfhoError(f"the image '{img.name}' has no pixels (its file is missing); reload it or choose a file")
-        # Packed or generated: hand the worker a copy; save_copy leaves the data-block as it is.
-        fd, tmp = tempfile.mkstemp(prefix="ddfho-ref-", suffix=".png")
-        os.close(fd)
-        img.save(filepath=tmp, save_copy=True)
-        return tmp, Path(img.name).stem, [tmp]
-    path = bpy.path.abspath(props.image_path) if props.image_path else ""
-    return path, Path(path).stem, []
+    """(path, display name, temporary files) of the panel's reference image, as a file
+    the worker can read."""
+    path, img = panel_image(props)
+    if img is None:
+        return path, Path(path).stem, []
+    path = bpy.path.abspath(img.filepath, library=img.library) if img.filepath else ""
+    if img.packed_file is None and path and os.path.isfile(path):
+        return path, Path(img.name).stem, []
+    if not img.has_data and img.packed_file is None:
+        raise DdfhoError(f"the image '{img.name}' has no pixels (its file is missing); reload it or choose a file")
+    # Packed or generated: hand the worker a copy; save_copy leaves the data-block as it is.
+    fd, tmp = tempfile.mkstemp(prefix="ddfho-ref-", suffix=".png")
+    os.close(fd)
+    img.save(filepath=tmp, save_copy=True)
+    return tmp, Path(img.name).stem, [tmp]
 
 
 def gather_inputs(context, props=None) -> JobInputs:
@@ -109,11 +83,7 @@ def gather_inputs(context, props=None) -> JobInputs:
         arm = props.armature
         if arm is None:
             raise DdfhoError("no hand armature: pick one in the DDF-HO panel, or click Add Hand and pose it")
-        missing = hand_rig.missing_bones(arm)
-        if missing:
-            raise DdfhoError(f"the armature '{arm.name}' lacks the bones {', '.join(missing)}; use a hand from "
-                             "Add Hand or rename the bones as in the SMPL-X add-on (right_wrist, right_index1, ...)")
-        hand = hand_rig.read_pose(arm, cam)
+        hand = hand_rig.read_pose(arm, cam)  # checks the bones
     except Exception:
         for t in temps:
             os.unlink(t)
@@ -137,10 +107,13 @@ class ReconstructionJob:
     ``time.monotonic()`` s); when :attr:`done`, :attr:`error` holds a one-line message
     or :meth:`mesh` returns the result.  :meth:`cancel` stops the worker.
     ``export_path``: also write the mesh there (any format ``ddfho reconstruct`` writes).
+    The run goes to ``pool``'s warm worker (default: the add-on's), which keeps its
+    model for the next job; :attr:`worker_pid` and :attr:`result` tell which served it.
     """
 
-    def __init__(self, inputs: JobInputs, settings: WorkerSettings, export_path: str | None = None):
+    def __init__(self, inputs: JobInputs, settings: WorkerSettings, export_path: str | None = None, pool=None):
         self.inputs = inputs
+        self.pool = pool  # a WorkerPool; default the add-on's warm worker
         self.settings = settings
         self.export_path = export_path
         self.fraction = 0.0
@@ -167,7 +140,17 @@ class ReconstructionJob:
             self._note({"type": "error", "message": self.error})
             return
         request = _request(self.inputs, self.settings, os.path.join(self._dir, "mesh.npz"), self.export_path)
-        self._client = WorkerClient(python, request, stall_timeout_s=self.settings.stall_timeout_s).start()
+        pool = self.pool if self.pool is not None else shared_pool(self.settings.idle_timeout_s)
+        self._client = WorkerClient(python, request, stall_timeout_s=self.settings.stall_timeout_s, pool=pool).start()
+
+    @property
+    def worker_pid(self) -> int | None:
+        return self._client.pid if self._client is not None else None
+
+    @property
+    def result(self) -> dict | None:
+        """The worker's "result" event (``seconds``, ``model_loaded``, ...), once done."""
+        return self._result
 
     @property
     def done(self) -> bool:

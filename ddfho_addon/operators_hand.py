@@ -6,6 +6,7 @@ import bpy
 import numpy as np
 from bpy.props import EnumProperty, FloatProperty
 from mathutils import Matrix
+from ddfho.errors import DdfhoError
 from ddfho.hand.presets import PRESETS
 
 from . import armature as hand_rig
@@ -74,9 +75,10 @@ class DDFHO_OT_hand_preset(bpy.types.Operator):
 
     def execute(self, context):
         arm = context.scene.ddfho.armature
-        missing = hand_rig.missing_bones(arm)
-        if missing:
-            self.report({"ERROR"}, f"the armature '{arm.name}' lacks the bones {', '.join(missing)}")
+        try:
+            hand_rig.require_bones(arm)
+        except DdfhoError as exc:
+            self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         hand_rig.set_preset(arm, self.preset)
         return {"FINISHED"}

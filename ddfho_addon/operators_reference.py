@@ -12,7 +12,7 @@ from ddfho.errors import DdfhoError
 from ddfho.geometry.blender_camera import blender_from_intrinsics
 from ddfho.recon.inputs import read_camera
 
-from .job import read_image_size
+from .reference_image import panel_image, read_image_size
 from .scene_camera import find_camera
 
 CAMERA_NAME = "DDF-HO Camera"
@@ -20,14 +20,9 @@ CAMERA_NAME = "DDF-HO Camera"
 
 def _reference_image(props, filepath: str):
     """The image data-block to show (loaded from ``filepath`` or the panel's input)."""
-    if filepath:
-        path = bpy.path.abspath(filepath)
-    elif props.image_source == "IMAGE":
-        if props.image is None:
-            raise DdfhoError("no reference image: pick a loaded image in the DDF-HO panel (or switch to File)")
-        return props.image, tuple(props.image.size)
-    else:
-        path = bpy.path.abspath(props.image_path) if props.image_path else ""
+    path, img = (bpy.path.abspath(filepath), None) if filepath else panel_image(props)
+    if img is not None:
+        return img, tuple(img.size)
     size = read_image_size(path)  # checks before any data-block is made
     return bpy.data.images.load(path, check_existing=True), size
 

@@ -9,7 +9,7 @@ Empty fields mean "automatic": the worker interpreter is found by
 from dataclasses import dataclass
 
 import bpy
-from bpy.props import EnumProperty, FloatProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 DEVICES = (("cpu", "CPU", "Run the model on the CPU"),
            ("cuda", "CUDA GPU", "Run the model on the first NVIDIA GPU (the worker's torch must have CUDA)"),
@@ -24,6 +24,8 @@ class WorkerSettings:
     checkpoint: str  # "" = default model
     device: str = "cpu"
     stall_timeout_s: float = 120.0
+    idle_timeout_s: float = 600.0  # a warm worker stops after this long without a request
+    start_at_once: bool = False  # start the worker when the add-on is enabled, not at the first run
 
 
 class DDFHO_AP_preferences(bpy.types.AddonPreferences):
@@ -40,6 +42,14 @@ class DDFHO_AP_preferences(bpy.types.AddonPreferences):
     stall_timeout_s: FloatProperty(
         name="Worker Timeout", default=120.0, min=5.0, soft_max=1200.0, unit="TIME_ABSOLUTE",
         description="Stop the worker when it sends no progress for this long (seconds)")
+    idle_timeout_s: FloatProperty(
+        name="Keep Worker For", default=600.0, min=10.0, soft_max=7200.0, unit="TIME_ABSOLUTE",
+        description="Keep the worker (and its loaded model) this long after a reconstruction, so the next one "
+                    "starts at once; then stop it to free its memory (seconds)")
+    start_at_once: BoolProperty(
+        name="Start Worker at Once", default=False,
+        description="Start the worker (and import torch) when the add-on is enabled, so even the first "
+                    "reconstruction does not wait for it")
 
     def draw(self, context):
         layout = self.layout
@@ -48,6 +58,9 @@ class DDFHO_AP_preferences(bpy.types.AddonPreferences):
         row = layout.row()
         row.prop(self, "device")
         row.prop(self, "stall_timeout_s")
+        row = layout.row()
+        row.prop(self, "idle_timeout_s")
+        row.prop(self, "start_at_once")
         layout.operator("ddfho.check_worker", icon="CHECKMARK")
 
 
@@ -66,7 +79,8 @@ def worker_settings(context, checkpoint_override: str = "") -> WorkerSettings:
     else:
         settings = WorkerSettings(python=bpy.path.abspath(prefs.worker_python) if prefs.worker_python else "",
                                   checkpoint=bpy.path.abspath(prefs.checkpoint) if prefs.checkpoint else "",
-                                  device=prefs.device, stall_timeout_s=prefs.stall_timeout_s)
+                                  device=prefs.device, stall_timeout_s=prefs.stall_timeout_s,
+                                  idle_timeout_s=prefs.idle_timeout_s, start_at_once=prefs.start_at_once)
     if checkpoint_override:
         settings.checkpoint = bpy.path.abspath(checkpoint_override)
     return settings
@@ -97,7 +111,36 @@ class DDFHO_OT_check_worker(bpy.types.Operator):
         return {"FINISHED"}
 
 
+def _start_worker_at_once():
+    """Timer callback after registration: start the warm worker if the preference says so."""
+    settings = worker_settings(bpy.context)
+    if settings.start_at_once:
+        from .worker_launch import resolve_python, shared_pool
+
+        from ddfho.errors import DdfhoError
+
+        try:
+            shared_pool(settings.idle_timeout_s).warm_up(resolve_python(settings.python))
+        except (DdfhoError, OSError) as exc:  # the first reconstruction reports it again
+            print(f"DDF-HO: the worker did not start: {exc}")
+    return None  # run once
+
+
 _CLASSES = (DDFHO_AP_preferences, DDFHO_OT_check_worker)
 
 
-register, unregister = bpy.utils.register_classes_factory(_CLASSES)
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(_CLASSES)
+
+
+def register() -> None:
+    _register_classes()
+    bpy.app.timers.register(_start_worker_at_once, first_interval=0.5)
+
+
+def unregister() -> None:
+    from .worker_launch import stop_worker
+
+    if bpy.app.timers.is_registered(_start_worker_at_once):
+        bpy.app.timers.unregister(_start_worker_at_once)
+    stop_worker()  # the add-on is disabled (or Blender quits): no worker outlives it
+    _unregister_classes()

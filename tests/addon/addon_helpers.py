@@ -46,17 +46,25 @@ def write_photo(path: Path, width: int = 160, height: int = 120) -> Path:
     return path
 
 
-def domain_centre_world(hand: dict, camera_world: np.ndarray) -> tuple[np.ndarray, float]:
-    """World position (3,) of the centre of the hand's reconstruction domain and its
-    radius in metres, computed independently of the add-on (the library's inputs)."""
+def domain_ball_camera(hand: dict) -> tuple[np.ndarray, float]:
+    """Centre (3,) of the hand's reconstruction domain in the OpenCV camera frame and its
+    radius, metres, computed independently of the add-on (the library's inputs)."""
     from ddfho.config import load_config
     from ddfho.data import batch as keys
-    from ddfho.geometry.blender_camera import opencv_from_blender_matrix_world
     from ddfho.recon.inputs import inference_item
 
     cfg = load_config(ROOT / "configs" / "test.yaml")
     K = np.array([[200.0, 0, 80], [0, 200.0, 60], [0, 0, 1]])  # the domain does not depend on K
     item, _ = inference_item(np.zeros((120, 160, 3), np.uint8), K, dict(hand, side="right"), cfg)
     n2c = item[keys.NORM_TO_CAM].double().numpy()
+    return n2c[:3, 3], float(np.linalg.norm(n2c[:3, 0]))
+
+
+def domain_centre_world(hand: dict, camera_world: np.ndarray) -> tuple[np.ndarray, float]:
+    """World position (3,) of the centre of the hand's reconstruction domain and its
+    radius in metres (see :func:`domain_ball_camera`)."""
+    from ddfho.geometry.blender_camera import opencv_from_blender_matrix_world
+
+    centre, radius = domain_ball_camera(hand)
     R, t = opencv_from_blender_matrix_world(camera_world)
-    return (n2c[:3, 3] - t) @ R, float(np.linalg.norm(n2c[:3, 0]))
+    return (centre - t) @ R, radius

@@ -115,7 +115,7 @@ def test_reconstruct_inserts_the_object_where_the_hand_is(posed_scene):
     centre, radius = domain_centre_world(hand, np.array(scene.camera.matrix_world))
     # the fixed-shape model fills (part of) the hand's domain ball: the result is there
     assert np.linalg.norm(verts - centre, axis=1).max() < 1.05 * radius
-    assert np.linalg.norm(verts.mean(0) - centre) < 0.3 * radius
+    assert np.linalg.norm(verts.mean(0) - centre) < 0.06 * radius  # centred, up to 2 draft voxels
     from mathutils import Vector
 
     seen = [world_to_camera_view(scene, scene.camera, Vector(p)) for p in verts[::50]]
@@ -131,29 +131,68 @@ def test_reconstruct_inserts_the_object_where_the_hand_is(posed_scene):
 
 
 def test_modal_steps_return_at_once_and_stream_progress(posed_scene):
-    """The modal operator's steps, driven as its timer does: starting returns before the
-    worker has done anything, and progress reaches the panel while the worker runs."""
+    """The modal operator's steps, driven as its timer does: starting returns while the
+    worker has yet to finish (Blender gets control back), and progress reaches the panel
+    while the worker runs."""
     from ddfho_addon.operators_reconstruct import finish_job, prepare_job, update_status
 
     wm = bpy.context.window_manager
     t0 = time.monotonic()
     job = prepare_job(bpy.context)
     returned = time.monotonic()
-    assert wm.ddfho_status.running
+    assert wm.ddfho_status.running and not job.done
     shown = []  # (time, progress shown in the panel)
     while not update_status(bpy.context, job):
         shown.append((time.monotonic(), wm.ddfho_status.progress))
         time.sleep(0.05)
+    # "received" is stamped by the client's reader thread when the worker's line arrives,
+    # not by poll(): a prepare_job that waited for the worker would return after it.
+    result_received = job.result["received"]
+    assert returned < result_received, (returned - t0, result_received - t0)
     result, level, message = finish_job(bpy.context, job)
     assert result == {"FINISHED"}, message
     assert not wm.ddfho_status.running and "mug photo" in bpy.data.objects
-    arrivals = [e["arrived"] for e in job.events if e["type"] == "progress"]
-    assert len(arrivals) >= 3 and arrivals[0] > returned and arrivals == sorted(arrivals)
+    arrivals = [e["received"] for e in job.events if e["type"] == "progress"]
+    assert len(arrivals) >= 3 and arrivals == sorted(arrivals)
     distinct = sorted({round(p, 3) for _, p in shown})
     assert len(distinct) >= 3  # the panel saw the progress move while the worker ran
     print(f"invoke work {1000 * job.invoke_seconds:.1f} ms (start returned after {1000 * (returned - t0):.1f} ms); "
-          f"first progress after {arrivals[0] - returned:.2f} s; {len(arrivals)} progress events over "
-          f"{arrivals[-1] - arrivals[0]:.2f} s")
+          f"result {result_received - returned:.2f} s after; {len(arrivals)} progress events")
+
+
+def test_later_reconstructions_use_the_warm_worker(posed_scene, tmp_path):
+    """Two reconstructions in one worker process (the model stays loaded), a third after a
+    changed checkpoint (reloaded in the same process); disabling the add-on stops it."""
+    import addon_utils
+
+    from ddfho_addon.operators_reconstruct import finish_job, prepare_job, update_status
+
+    def reconstruct():
+        job = prepare_job(bpy.context)
+        while not update_status(bpy.context, job):
+            time.sleep(0.05)
+        served = (job.worker_pid, job.result)
+        assert finish_job(bpy.context, job)[0] == {"FINISHED"}, job.error
+        return served
+
+    pid, first = reconstruct()
+    pid2, second = reconstruct()
+    assert pid2 == pid and first["model_loaded"] and not second["model_loaded"]
+    bpy.context.preferences.addons[ADDON].preferences.checkpoint = str(
+        fixed_shape_checkpoint(tmp_path / "other.pt"))
+    pid3, third = reconstruct()
+    assert pid3 == pid and third["model_loaded"]
+    addon_utils.disable(ADDON, default_set=True)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        raise AssertionError(f"the worker {pid} outlived the add-on")
+    addon_utils.enable(ADDON, default_set=True)  # for the fixture's disable
 
 
 def test_cancel_button_stops_the_worker_and_changes_nothing(posed_scene):

@@ -1,8 +1,5 @@
 """The hand rig in a real Blender (bpy): build, read, write, deform, rolls."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -13,16 +10,9 @@ from ddfho.geometry.blender_camera import opencv_from_blender_matrix_world  # no
 from ddfho.hand import armature_pose as ap  # noqa: E402
 from ddfho.hand import skeleton  # noqa: E402
 from ddfho.hand.presets import preset_pose  # noqa: E402
+from ddfho_addon import armature  # noqa: E402 - a broken add-on import must fail these tests
 
 pytestmark = pytest.mark.bpy
-
-try:
-    from ddfho_addon import armature
-except ImportError:  # the add-on package's other modules are being written; load this one alone
-    _spec = importlib.util.spec_from_file_location(
-        "ddfho_addon_armature", Path(__file__).resolve().parents[2] / "ddfho_addon" / "armature.py")
-    armature = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(armature)
 
 
 def _rotation(rng) -> np.ndarray:

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from tests.addon.addon_helpers import ROOT, fixed_shape_checkpoint, write_photo
+from tests.addon.addon_helpers import ROOT, domain_ball_camera, fixed_shape_checkpoint, write_photo
 
 import bpy  # noqa: E402
 pytestmark = pytest.mark.bpy
@@ -59,11 +59,17 @@ def test_batch_writes_results_and_reports_the_bad_item(batch_dir, tmp_path):
     assert status == {"first": "ok", "missing": "failed", "b": "ok"}
     bad = next(e for e in report["items"] if e["name"] == "missing")
     assert "nowhere.png" in bad["error"] and bad["line"] == 2
+    centre, radius = domain_ball_camera(HAND)
     for name in ("first", "b"):
         mesh = trimesh.load(out / f"{name}.ply")
         assert len(mesh.vertices) > 100
-        # camera frame (OpenCV, metres): the object sits around the hand, 0.5 m in front
-        assert 0.2 < mesh.vertices[:, 2].mean() < 0.8
+        # camera frame (OpenCV, metres): the fixed model's blob lies in the hand's domain ball
+        assert np.linalg.norm(mesh.vertices - centre, axis=1).max() < 1.05 * radius
+        assert np.linalg.norm(mesh.vertices.mean(0) - centre) < 0.06 * radius  # centred, up to 2 draft voxels
+    ok = [e for e in report["items"] if e["status"] == "ok"]
+    # one worker served every item and loaded the model once
+    assert len({e["worker_pid"] for e in ok}) == 1 and [e["model_loaded"] for e in ok] == [True, False]
+    print("item seconds:", [(e["name"], e["seconds"], e.get("worker_seconds")) for e in report["items"]])
     assert not (out / "missing.ply").exists()
     bpy.ops.wm.open_mainfile(filepath=str(out / "results.blend"))
     for name in ("first", "b"):
