@@ -64,3 +64,29 @@ def test_bad_pose_files_give_one_line_and_write_nothing(tmp_path, capsys, conten
     assert message.replace("\\", "") in err or __import__("re").search(message, err)
     assert not out.exists()
     assert not any(p.name.endswith(".tmp.obj") for p in tmp_path.rglob("*"))
+
+
+@pytest.mark.bpy
+def test_batch_command_runs_outside_the_checkout(tmp_path):
+    """`ddfho batch` finds the add-on itself: it runs from any folder, not only the checkout's root."""
+    from PIL import Image
+
+    from tests.fixed_models import fixed_checkpoint
+
+    pixels = np.linspace(0, 255, 160 * 120 * 3).reshape(120, 160, 3).astype(np.uint8)
+    Image.fromarray(pixels).save(tmp_path / "a.png")
+    item = {"name": "a", "image": "a.png", "camera": {"K": [[200.0, 0, 79.5], [0, 200.0, 59.5], [0, 0, 1]]},
+            "hand": {"global_orient": [0.3, -0.2, 0.1], "pose": [0.0] * 45, "transl": [0.02, 0.01, 0.5]}}
+    (tmp_path / "m.jsonl").write_text(json.dumps(item) + "\n")
+    ck = fixed_checkpoint(tmp_path / "ck.pt")
+    env = {k: v for k, v in __import__("os").environ.items() if k != "PYTHONPATH"}
+    help_text = subprocess.run([sys.executable, "-m", "ddfho.cli", "batch", "--help"], cwd=tmp_path, env=env,
+                               capture_output=True, text=True, timeout=120)
+    assert help_text.returncode == 0 and "--manifest" in help_text.stdout, help_text.stderr
+    done = subprocess.run([sys.executable, "-m", "ddfho.cli", "batch", "--manifest", "m.jsonl", "--out", "out",
+                           "--python", sys.executable, "--checkpoint", str(ck), "--quality", "draft"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert [e["status"] for e in report["items"]] == ["ok"]
+    assert len(trimesh.load(tmp_path / "out" / "a.ply").vertices) > 100

@@ -276,6 +276,51 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _addon_folder() -> Path:
+    """The add-on's code, for ``ddfho batch``: ``$DDFHO_ADDON``, the checkout's
+    ``ddfho_addon/`` beside this library (an editable install, ``make setup``), or the
+    DDF-HO extension installed in Blender's user folders."""
+    import os
+
+    import ddfho
+
+    candidates = [Path(os.environ["DDFHO_ADDON"])] if os.environ.get("DDFHO_ADDON") else []
+    candidates.append(Path(ddfho.__file__).resolve().parents[2] / "ddfho_addon")
+    roots = [Path(os.environ["BLENDER_USER_RESOURCES"])] if os.environ.get("BLENDER_USER_RESOURCES") else []
+    roots += sorted((Path.home() / ".config" / "blender").glob("*"), reverse=True)  # newest version first
+    candidates += [ext for root in roots for ext in sorted((root / "extensions").glob("*/ddfho"))]
+    for folder in candidates:
+        if (folder / "batch.py").is_file() and (folder / "__init__.py").is_file():
+            return folder
+    raise DdfhoError("ddfho batch cannot find the DDF-HO Blender add-on: install the extension in Blender "
+                     "(make extension, then Install from Disk) or set DDFHO_ADDON to the checkout's ddfho_addon folder")
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    import importlib.util
+    import shutil
+    import subprocess
+
+    folder = _addon_folder()
+    if importlib.util.find_spec("bpy") is not None:  # the bpy module: run the batch in this process
+        name = "ddfho_addon"
+        if name not in sys.modules:
+            spec = importlib.util.spec_from_file_location(name, folder / "__init__.py",
+                                                          submodule_search_locations=[str(folder)])
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[name] = module
+            spec.loader.exec_module(module)
+        from importlib import import_module
+
+        return import_module(f"{name}.batch").main(args.batch_args)
+    blender = shutil.which("blender")
+    if blender is None:
+        raise DdfhoError("ddfho batch needs Blender: install the bpy module in this environment "
+                         "(pip install 'ddfho[blender]', or make setup) or put the blender executable on PATH")
+    return subprocess.call([blender, "-b", "--python-exit-code", "2", "-P", str(folder / "batch.py"), "--",
+                            *args.batch_args])
+
+
 def _cmd_worker(args: argparse.Namespace) -> int:
     from ddfho.worker.server import run
 
@@ -442,6 +487,12 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--no-colour", action="store_true", help="a plain mesh, without vertex colours from the photo")
     rc.add_argument("--quiet", action="store_true")
     rc.set_defaults(func=_cmd_reconstruct)
+
+    bt = sub.add_parser("batch", add_help=False, prefix_chars="\0",
+                        help="reconstruct every item of a manifest with Blender (the add-on's headless batch; "
+                             "`ddfho batch --help` for its options)")
+    bt.add_argument("batch_args", nargs=argparse.REMAINDER)
+    bt.set_defaults(func=_cmd_batch)
 
     from ddfho.worker.server import DESCRIPTION, add_arguments
 
