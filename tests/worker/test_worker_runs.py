@@ -48,12 +48,11 @@ def test_request_gives_a_mesh_with_streamed_progress(make_request, domain_ball):
     for stage in ("loading model", "encoding", "querying rays", "meshing"):
         assert stage in stages
     # Streamed while the worker runs, not held back to the end: "received" is stamped by
-    # the client's reader as each line arrives, and the querying and meshing take most
-    # of a run, so the first ray chunk arrives well before the result.
-    first_query = next(e["received"] for e in progress if e["stage"] == "querying rays")
-    whole = events[-1]["received"] - t0
-    assert events[-1]["received"] - first_query > 0.25 * whole, (
-        [round(e["received"] - t0, 2) for e in events], whole)
+    # the client's reader as each line arrives, so the events' arrivals must span most
+    # of the run as the worker itself timed it (from reading the request to the mesh).
+    span = events[-1]["received"] - progress[0]["received"]
+    assert span > 0.5 * events[-1]["seconds"], ([round(e["received"] - t0, 2) for e in events],
+                                                events[-1]["seconds"])
     print("arrival times after start (s):", [round(e["received"] - t0, 2) for e in events])
 
     result = client.result
@@ -66,7 +65,9 @@ def test_request_gives_a_mesh_with_streamed_progress(make_request, domain_ball):
     # camera frame, metres: the fixed model's blob lies inside the hand's domain ball
     centre, radius = domain_ball(request["hand"])
     assert np.linalg.norm(v - centre, axis=1).max() < 1.05 * radius
-    assert np.linalg.norm(v.mean(0) - centre) < 0.3 * radius
+    # every view of the fixed model sees the same hit depth: the blob is centred on the ball,
+    # up to the meshing grid (draft: 64 voxels across the ball, about 2 voxels allowed)
+    assert np.linalg.norm(v.mean(0) - centre) < 0.06 * radius
 
 
 def test_cancel_at_a_progress_point(make_request):
