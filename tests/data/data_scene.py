@@ -8,7 +8,8 @@ from ddfho.data.official import rigid
 from ddfho.geometry.frames import hand_to_world
 
 
-def make_scene(hand, W=96, H=96, f=150.0, seed=0):
+def make_scene(hand, W=96, H=96, f=150.0, seed=0, K=None):
+    """Hand + box in front of a camera ``K`` (default: focal ``f``, centred); OpenCV frame."""
     rng = np.random.default_rng(seed)
     pose = rng.normal(0, 0.15, 45)
     pose[2::3] = np.abs(pose[2::3]) + 0.3  # curl a little
@@ -32,7 +33,7 @@ def make_scene(hand, W=96, H=96, f=150.0, seed=0):
     mesh = trimesh.creation.box(extents=(0.06, 0.08, 0.1))
     R = trimesh.transformations.rotation_matrix(0.4 + seed, [0.2, 1, 0.1])[:3, :3]
     o2c = rigid(R, np.array([0.01, -0.01, 0.5]))
-    K = np.array([[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1.0]])
+    K = np.array([[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1.0]]) if K is None else np.asarray(K, float)
     mask = render_mask(mesh, o2c, K, W, H)
     image = np.zeros((H, W, 3), np.uint8)
     image[..., 0] = 40

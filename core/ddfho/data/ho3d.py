@@ -7,8 +7,12 @@
         camMat (3x3), objRot (3, axis-angle), objTrans (3), objName
     models/<objName>/textured_simple.obj     YCB models (HO3D_v2/models or beside HO3D_v2)
 
-3-D annotations are in the OpenGL camera frame (y up, z backwards) and go to OpenCV by
-diag(1, -1, -1); ``camMat`` is used as is (assumed in the pixel-centre convention).
+Read as the HO3D toolkit reads it (shreyashampali/ho3d ``vis_HO3D.py`` and
+``utils/vis_utils.py``): the hand is MANO with ``flat_hand_mean=True``, ``fullpose =
+handPose``, ``trans = handTrans``, ``betas = handBeta``; object vertices are
+``v @ Rodrigues(objRot).T + objTrans``; both are in the OpenGL camera frame (y up, z
+backwards) and ``project_3D_points`` takes them to OpenCV by diag(1, -1, -1) before
+``camMat`` (used as is, assumed in the pixel-centre convention).
 Splits: "train" = train.txt in train/, "test" = evaluation.txt in evaluation/ (its hand
 poses are withheld by the benchmark, so items need a meta with handPose), any other
 name = ``<split>.txt`` listing frames of train/.  Without a list file every

@@ -1,22 +1,32 @@
-"""Reader for the MOW layout (``docs/datasets.md``; the parts marked *assumed* there are
-our reading of the release, check them against your copy)::
+"""Reader for the MOW release (``docs/datasets.md``), read as its toolkit and DDF-HO read it::
 
     mow/poses.json           a list of entries (or a dict image_id -> entry), each with
-                             image_id, obj_name, hand_pose (48 = global + 45, or 45 with
-                             hand_global_orient), hand_trans (3), hand_scale (float, default 1),
-                             R (3x3), t (3), s (float): object -> camera, x = s R v + t,
-                             optional K (3x3) or focal (pixels), optional side
+                             image_id, hand_pose (48 = global + 45), trans (3),
+                             hand_R (3x3), hand_t (3), hand_s, R (3x3), t (3), s
     mow/images/<image_id>.jpg (or .png)
-    mow/models/<obj_name or image_id>.obj
-    mow/masks/<image_id>.png (optional: object mask, non-zero = object)
-    mow/splits/{train,val,test}.txt (optional: image ids)
+    mow/models/<image_id>.obj
+    mow/{train,test}.lst     (optional, DDF-HO's split lists; "val" reads test.lst)
+    mow/masks/<image_id>.png (optional, ddfho's own: object mask, non-zero = object)
 
-The camera frame is OpenCV.  A scaled hand (``hand_scale`` != 1, x = hand_scale x MANO)
-is handled exactly by shrinking the whole scene about the camera centre by
-1 / hand_scale (the image and K do not change).  Without ``K``/``focal`` the camera is
-assumed to have fx = fy = max(W, H) and a centred principal point.  Without split
-files, image ids (sorted) are split 8/1/1 by position: j % 10 -> train, test, train,
-val, then six train (as ``ddfho synth``).
+The official reading (zhec/mow ``demo.py`` and its ``utils.py`` renderer; DDF-HO's
+``datasets/mow.py`` from IHOI), in the OpenCV camera frame (x right, y down):
+
+* hand: ``x_cam = hand_s (hand_R^T x_mano + hand_t)`` with ``x_mano`` the MANO hand
+  posed by ``hand_pose`` and ``trans`` (MANO's convention: rotation about the rest root
+  joint, then ``trans``); the 45 articulation values are relative to MANO's mean pose
+  (DDF-HO adds ``hands_mean``; ``flat_hand_mean=True`` reads them as flat-hand-zero);
+* object: ``x_cam = s (R^T v + t)`` with ``v`` the model's vertices centred on their
+  mean and mirrored in y (``center_vertices``; faces reversed to keep the winding);
+* camera: fx = fy = L and principal point (L/2, L/2) in continuous pixels, L = max(W,
+  H) (the renderer pads the image to L x L at the bottom/right), i.e. cx = cy = L/2 -
+  0.5 with ddfho's integer pixel centres.
+
+The hand scale is absorbed exactly by shrinking the whole scene by ``1 / hand_s``
+about the camera centre (the image and K do not change).  Without split lists, image
+ids (sorted) are split 8/1/1 by position: j % 10 -> train, test, train, val, then six
+train (as ``ddfho synth``).  The release's ``demo.py`` passes ``hand_pose`` to a MANO
+layer built with 45 PCA components; DDF-HO reads the same values as axis-angles, as
+this reader does.
 """
 
 from __future__ import annotations
@@ -25,10 +35,11 @@ import json
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from ddfho.data.items import LAYOUTS_HELP, HandObjectDataset, Record
-from ddfho.data.official import find_image, find_mesh, flat_articulation, split_48
-from ddfho.data.synthetic import category_index, load_mesh
+from ddfho.data.official import find_image, find_mesh, flat_articulation, pose_to_frame, rest_root, rigid, split_48
+from ddfho.data.synthetic import load_mesh
 from ddfho.data.transforms import load_raw, load_rgb
 from ddfho.errors import DdfhoError
 
@@ -44,7 +55,7 @@ class MOWDataset(HandObjectDataset):
     """MOW items (see module doc).  ``hand``: the MANO model (``ddfho.hand.load_hand(path)``)."""
 
     def __init__(self, root, split: str, cfg, train: bool, hand=None, seed: int = 0, sdf: bool = False,
-                 flat_hand_mean: bool = True, cache_dir=None, **builder_kwargs):
+                 flat_hand_mean: bool = False, cache_dir=None, **builder_kwargs):
         super().__init__(cfg, train, hand=hand, seed=seed, sdf=sdf, **builder_kwargs)
         self.root = Path(root)
         if not is_mow(self.root) and is_mow(self.root / "mow"):
@@ -61,8 +72,9 @@ class MOWDataset(HandObjectDataset):
         if isinstance(data, dict):
             data = [{"image_id": k, **v} for k, v in data.items()]
         entries = {str(e["image_id"]): e for e in data}
-        lst = self.root / "splits" / f"{split}.txt"
-        if lst.is_file():
+        lists = [self.root / f"{'test' if split == 'val' else split}.lst", self.root / "splits" / f"{split}.txt"]
+        lst = next((p for p in lists if p.is_file()), None)
+        if lst is not None:
             ids = [x for x in lst.read_text().split() if x]
         else:
             ids = [k for j, k in enumerate(sorted(entries)) if SPLIT_PATTERN[j % 10] == split]
@@ -84,29 +96,30 @@ class MOWDataset(HandObjectDataset):
         try:
             go, pose = split_48(e["hand_pose"])
             if go is None:
-                go = np.asarray(e["hand_global_orient"], dtype=np.float64)
-            transl = np.asarray(e["hand_trans"], dtype=np.float64).reshape(3)
+                raise DdfhoError(f"{where}: hand_pose has 45 values; MOW's hand_pose holds 48 (global + articulation)")
+            trans = np.asarray(e["trans"], dtype=np.float64).reshape(3)
+            hand_R = np.asarray(e["hand_R"], dtype=np.float64).reshape(3, 3)
+            hand_t = np.asarray(e["hand_t"], dtype=np.float64).reshape(3)
+            hs = float(np.asarray(e["hand_s"], dtype=np.float64).reshape(-1)[0])
             R = np.asarray(e["R"], dtype=np.float64).reshape(3, 3)
             t = np.asarray(e["t"], dtype=np.float64).reshape(3)
-            s = float(np.asarray(e.get("s", 1.0)).reshape(-1)[0])
+            s = float(np.asarray(e["s"], dtype=np.float64).reshape(-1)[0])
         except KeyError as exc:
             raise DdfhoError(f"{where} lacks {exc}; docs/datasets.md lists the keys the MOW reader needs") from None
-        pose = flat_articulation(pose, self.hand, self.flat_hand_mean)
-        hs = float(np.asarray(e.get("hand_scale", 1.0)).reshape(-1)[0])
         if not hs > 0:
-            raise DdfhoError(f"{where}: hand_scale must be positive, got {hs}")
+            raise DdfhoError(f"{where}: hand_s must be positive, got {hs}")
+        pose = flat_articulation(pose, self.hand, self.flat_hand_mean)
+        betas = e.get("hand_beta")
+        # x_cam / hand_s = hand_R^T x_mano + hand_t: a rigid map of the MANO hand
+        go, transl = pose_to_frame(go, trans, rest_root(self.hand, betas), rigid(hand_R.T, hand_t))
         image = load_rgb(find_image(self.root / "images", iid))
         H, W = image.shape[:2]
-        if e.get("K") is not None:
-            K = np.asarray(e["K"], dtype=np.float64).reshape(3, 3)
-        else:
-            f = float(e.get("focal", max(W, H)))
-            K = np.array([[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1.0]])
+        L = float(max(W, H))
+        K = np.array([[L, 0.0, L / 2 - 0.5], [0.0, L, L / 2 - 0.5], [0.0, 0.0, 1.0]])
         o2c = np.eye(4)
-        o2c[:3, :3] = s * R / hs
-        o2c[:3, 3] = t / hs
-        name = str(e.get("obj_name", iid))
-        mesh_path = find_mesh([self.root / "models" / name, self.root / "models" / iid])
+        o2c[:3, :3] = (s / hs) * R.T
+        o2c[:3, 3] = (s / hs) * t
+        mesh_path = find_mesh([self.root / "models" / iid])
         mask = None
         mdir = self.root / "masks"
         if mdir.is_dir():
@@ -115,7 +128,15 @@ class MOWDataset(HandObjectDataset):
                 mask = (m if m.ndim == 2 else m[..., 0]) > 0
             except DdfhoError:
                 mask = None
-        return Record(index=i, image=image, K=K, side=str(e.get("side", "right")), global_orient=go, pose=pose,
-                      transl=transl, betas=e.get("hand_beta"), mesh=lambda p=str(mesh_path): load_mesh(p),
-                      object_to_camera=o2c, category=category_index(name), object_mask=mask,
+        return Record(index=i, image=image, K=K, side="right", global_orient=go, pose=pose, transl=transl,
+                      betas=betas, mesh=lambda p=str(mesh_path): centred_mirrored_mesh(load_mesh(p)),
+                      object_to_camera=o2c, category=-1, object_mask=mask,
                       cache_dir=self.cache_dir, cache_key=iid, info={"entry": e})
+
+
+def centred_mirrored_mesh(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """The MOW model as its pose is given for: vertices centred on their mean, y negated,
+    faces reversed (so the mirrored mesh keeps outward normals)."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    v = (v - v.mean(0)) * np.array([1.0, -1.0, 1.0])
+    return trimesh.Trimesh(v, np.asarray(mesh.faces)[:, ::-1], process=False)

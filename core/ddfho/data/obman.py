@@ -5,15 +5,20 @@
     obman/{train,val,test}/meta/<id>.pkl    coords_2d, coords_3d, verts_3d, hand_pose, pca_pose, side,
                                             affine_transform, obj_path, obj_scale, class_id, sample_id, ...
 
-Camera: at the origin, identity rotation, fx = fy = 480, principal point (128, 128);
-3-D annotations are in Blender camera axes and go to OpenCV with diag(1, -1, -1).
-Assumptions (see docs/datasets.md): ``affine_transform`` maps the mesh at ``obj_path``
-(scale included) into the Blender camera frame; ``hand_pose`` is the 45-D articulation
-with zero = flat hand (``flat_hand_mean=False`` adds MANO's mean); the global rotation
-and translation are recovered by aligning the articulated hand's keypoints to
-``coords_3d`` (OpenPose order).  ObMan's meshes are ShapeNet's: ``obj_path`` is used
-as is when it exists, else re-rooted under ``shapenet_root`` (the part after
-``ShapeNetCore.v2/``).
+Read as the dataset's toolkit reads it (hassony2/obman ``obman/obman.py``; DDF-HO's
+``nnutils/hand_utils.py`` ``extract_rt_pose`` agrees): camera at the origin, identity
+rotation, ``cam_intr`` fx = fy = 480, principal point (128, 128); ``cam_extr`` =
+diag(1, -1, -1) takes the 3-D annotations from Blender camera axes to OpenCV; object
+vertices in the camera = ``cam_extr @ affine_transform @ [v, 1]`` with ``v`` the
+vertices of ``model_normalized.obj`` as stored (``obj_scale`` is inside
+``affine_transform``); the segmentation is the first channel OpenCV reads (blue in RGB
+order).  The mesh is ``obj_path`` when it exists, else re-rooted under
+``shapenet_root`` (the part after ``ShapeNetCore.v2/``), else the toolkit's own
+``ShapeNetCore.v2/<class_id>/<sample_id>/models/model_normalized.obj``.
+ddfho's reading of the hand (see docs/datasets.md): ``hand_pose`` is the 45-D
+articulation with zero = flat hand (``flat_hand_mean=False`` adds MANO's mean); the
+global rotation and translation come from a rigid fit of the articulated hand's
+keypoints to ``coords_3d`` (OpenPose order).
 """
 
 from __future__ import annotations
@@ -105,13 +110,16 @@ class ObManDataset(HandObjectDataset):
         A = need(meta, "affine_transform", mpath)
         o2c = np.eye(4)
         o2c[:3] = GL_TO_CV @ A[:3]
-        obj_path = meta.get("obj_path")
-        if obj_path is None:
-            raise DdfhoError(f"{mpath} has no 'obj_path'; re-download ObMan's annotations")
-        mesh_path = self._mesh_path(obj_path)
         cls = str(meta.get("class_id", ""))
-        return Record(index=int(meta.get("sample_id", i)) if str(meta.get("sample_id", "")).isdigit() else i,
-                      image=image, K=OBMAN_K.copy(), side=side, global_orient=go, pose=pose, transl=transl,
+        obj_path = meta.get("obj_path")
+        if obj_path is None:  # the toolkit's own path: ShapeNetCore.v2/<class_id>/<sample_id>/models/...
+            if "sample_id" not in meta:
+                raise DdfhoError(f"{mpath} has neither 'obj_path' nor 'class_id'/'sample_id'; "
+                                 "re-download ObMan's annotations")
+            obj_path = f"ShapeNetCore.v2/{cls}/{meta['sample_id']}/models/model_normalized.obj"
+        mesh_path = self._mesh_path(obj_path)
+        # sample_id names the ShapeNet model, not the sample: the index is the item's position
+        return Record(index=i, image=image, K=OBMAN_K.copy(), side=side, global_orient=go, pose=pose, transl=transl,
                       betas=betas, mesh=lambda p=str(mesh_path): load_mesh(p), object_to_camera=o2c,
                       category=category_index(SHAPENET_SYNSETS.get(cls, cls)), object_mask=mask,
                       cache_dir=self.cache_dir, cache_key=name, info={"meta": meta})
