@@ -298,26 +298,23 @@ def _addon_folder() -> Path:
 
 def _cmd_batch(args: argparse.Namespace) -> int:
     import importlib.util
+    import runpy
     import shutil
     import subprocess
 
-    folder = _addon_folder()
-    if importlib.util.find_spec("bpy") is not None:  # the bpy module: run the batch in this process
-        name = "ddfho_addon"
-        if name not in sys.modules:
-            spec = importlib.util.spec_from_file_location(name, folder / "__init__.py",
-                                                          submodule_search_locations=[str(folder)])
-            module = importlib.util.module_from_spec(spec)
-            sys.modules[name] = module
-            spec.loader.exec_module(module)
-        from importlib import import_module
-
-        return import_module(f"{name}.batch").main(args.batch_args)
+    script = _addon_folder() / "batch.py"
+    if importlib.util.find_spec("bpy") is not None:  # the bpy module: run the batch script in this process
+        sys.argv = [str(script), *args.batch_args]
+        try:
+            runpy.run_path(str(script), run_name="__main__")  # it loads its folder as ddfho_addon and exits
+        except SystemExit as exc:
+            return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+        return 0
     blender = shutil.which("blender")
     if blender is None:
         raise DdfhoError("ddfho batch needs Blender: install the bpy module in this environment "
                          "(pip install 'ddfho[blender]', or make setup) or put the blender executable on PATH")
-    return subprocess.call([blender, "-b", "--python-exit-code", "2", "-P", str(folder / "batch.py"), "--",
+    return subprocess.call([blender, "-b", "--python-exit-code", "2", "-P", str(script), "--",
                             *args.batch_args])
 
 
