@@ -102,14 +102,15 @@ def _cmd_synth(args: argparse.Namespace) -> int:
         width=width, height=height, focal=args.focal, samples=args.samples,
         grasps_per_object=args.grasps_per_object, rays=args.rays,
         hand_model=str(Path(args.mano).resolve()) if args.mano else "open",
+        up=args.up, object_scale=args.scale,
     )
     report = run_synth(Path(args.out), settings, args.num, parse_shard(args.shard), args.workers, args.device,
                        progress=not args.quiet, split=args.render_split)
     print(f"ddfho synth: {len(report.made)} made, {report.already_done} already done, {len(report.failed)} failed "
           f"of {report.requested} in this shard; {report.seconds:.1f} s"
           + (f" ({report.seconds_per_sample:.2f} s/sample)" if report.made else ""))
-    for index, error in sorted(report.failed.items())[:5]:
-        print(f"  sample {index}: {error}")
+    for line in report.object_lines():  # user meshes rebuilt / refused (once each), other failures
+        print(line)
     return 0
 
 
@@ -403,6 +404,11 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     synth.add_argument("--categories", metavar="LIST", help="comma-separated object categories (default all 8)")
     synth.add_argument("--objects", metavar="DIR", help="folder of user meshes (obj/ply/stl/glb) to use instead")
+    synth.add_argument("--up", default="z", choices=("x", "y", "z", "-x", "-y", "-z"),
+                       help="up axis of the --objects files (y for glTF/GLB and ShapeNet; default z)")
+    synth.add_argument("--scale", metavar="UNITS", default=None,
+                       help="units of the --objects files: m, cm, mm, in, ft or metres per unit (e.g. 0.001); "
+                            "default: metres if 0.02-0.6 m across, else sized by category (docs/shapes.md)")
     synth.add_argument("--backgrounds", metavar="DIR", help="folder of background images (default procedural)")
     synth.add_argument("--resolution", type=_resolution, default=(256, 256), metavar="N|WxH",
                        help="image size (default 256)")

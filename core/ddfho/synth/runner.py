@@ -25,15 +25,46 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class SynthReport:
+    """What a run did.  ``objects``: user mesh file -> {"status": "kept" | "rebuilt" |
+    "refused", "reason"} for the objects this run loaded (a refused object's samples
+    are in ``failed`` too, all with its one reason)."""
+
     requested: int
     already_done: int
     made: list[int] = field(default_factory=list)
     failed: dict[int, str] = field(default_factory=dict)
     seconds: float = 0.0
+    objects: dict[str, dict] = field(default_factory=dict)
 
     @property
     def seconds_per_sample(self) -> float:
         return self.seconds / max(1, len(self.made))
+
+    @property
+    def rebuilt(self) -> dict[str, str]:
+        """file -> why it was rebuilt closed."""
+        return {f: o["reason"] for f, o in self.objects.items() if o["status"] == "rebuilt"}
+
+    @property
+    def refused(self) -> dict[str, str]:
+        """file -> why it cannot be used (what to fix)."""
+        return {f: o["reason"] for f, o in self.objects.items() if o["status"] == "refused"}
+
+    def object_lines(self, shown: int = 10) -> list[str]:
+        """The end-of-run lines about user meshes (none for procedural objects): counts,
+        each refused file once with its reason, then the other failed samples."""
+        if not self.objects:
+            lines = []
+        else:
+            rebuilt = self.rebuilt
+            kinds = sorted(set(rebuilt.values()))
+            lines = [f"objects: {len(self.objects)} used, {len(rebuilt)} rebuilt watertight"
+                     + (f" ({', '.join(kinds)})" if kinds else "") + f", {len(self.refused)} refused"]
+            lines += [f"  refused {f}: {reason}" for f, reason in sorted(self.refused.items())[:shown]]
+        refused_reasons = set(self.refused.values())
+        other = [(i, e) for i, e in sorted(self.failed.items()) if e not in refused_reasons]
+        lines += [f"  sample {i}: {e}" for i, e in other[:5]]
+        return lines
 
 
 def parse_shard(text: str | None) -> tuple[int, int]:
@@ -73,19 +104,21 @@ def _init_worker(root: str, settings: dict, device: str, threads: int) -> None:
     _WORKER = SampleMaker(Path(root), SynthSettings(**s), device=device)
 
 
-def _work(index: int) -> tuple[int, str | None]:
+def _work(index: int) -> tuple[int, str | None, dict | None]:
+    """(index, error or None, what happened to its user mesh or None)."""
     from ddfho.synth.sample import SampleFailed
 
     try:
         _WORKER.write(index)
-        return index, None
+        error = None
     except FileExistsError:  # another shard finished it meanwhile
-        return index, None
+        error = None
     except SampleFailed as exc:  # this sample only; configuration errors stop the run
-        return index, str(exc)
+        error = str(exc)
+    return index, error, _WORKER.outcome(index)
 
 
-def _work_group(indices: list[int]) -> list[tuple[int, str | None]]:
+def _work_group(indices: list[int]) -> list[tuple[int, str | None, dict | None]]:
     return [_work(k) for k in indices]
 
 
@@ -127,13 +160,19 @@ def run_synth(root: Path, settings: SynthSettings, num: int, shard: tuple[int, i
 
         bar = tqdm(total=len(todo), unit="sample", desc="ddfho synth", dynamic_ncols=True)
 
-    def record(index: int, error: str | None) -> None:
+    def record(index: int, error: str | None, outcome: dict | None = None) -> None:
+        refused = outcome is not None and outcome["status"] == "refused"
+        if outcome is not None and outcome["file"] not in report.objects:
+            report.objects[outcome["file"]] = {"status": outcome["status"], "reason": outcome["reason"]}
+            if refused:  # once per object, not once per sample
+                log.warning("object %s refused: %s", outcome["file"], outcome["reason"])
         if error is None:
             report.made.append(index)
         else:
             report.failed[index] = error
             write_json(_failure_path(root, index), {"index": index, "error": error})
-            log.warning("sample %d failed: %s", index, error)
+            if not refused:
+                log.warning("sample %d failed: %s", index, error)
         if bar is not None:
             bar.update(1)
             bar.set_postfix(failed=len(report.failed))
@@ -151,8 +190,8 @@ def run_synth(root: Path, settings: SynthSettings, num: int, shard: tuple[int, i
             with ctx.Pool(workers, initializer=_init_worker,
                           initargs=(str(root), settings.to_dict(), device, threads)) as pool:
                 for results in pool.imap_unordered(_work_group, group_by_object(todo, settings)):
-                    for index, error in results:
-                        record(index, error)
+                    for result in results:
+                        record(*result)
     finally:
         if bar is not None:
             bar.close()

@@ -27,6 +27,15 @@ class SampleFailed(RuntimeError):
     """This sample index could not be made (its reason is the message); others go on."""
 
 
+class ObjectRefused(SampleFailed):
+    """The sample's user mesh cannot be used (unreadable, no triangles, flat, ...): every
+    sample of that object fails with this one message, reported once per object."""
+
+    def __init__(self, message: str, object_file: str):
+        super().__init__(message)
+        self.object_file = object_file
+
+
 def _rigid(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, t
@@ -64,10 +73,13 @@ class SampleMaker:
         self.device = device
         self.hand = load_hand(None if settings.hand_model == "open" else settings.hand_model)
         self.synth = GraspSynthesizer(self.hand)
-        self.source = (ObjectSource.from_directory(settings.objects_dir) if settings.objects_dir
-                       else ObjectSource(settings.categories))
+        self.source = (ObjectSource.from_directory(settings.objects_dir, up=settings.up, scale=settings.object_scale)
+                       if settings.objects_dir else ObjectSource(settings.categories))
         self.num_files = len(self.source.files) or None
         self._object_cache: dict[int, tuple] = {}
+        self._refused: dict[int, ObjectRefused] = {}
+        #: object index -> {"file", "status": "kept" | "rebuilt" | "refused", "reason"} (user folders)
+        self.outcomes: dict[int, dict] = {}
         self.backgrounds = None
         if settings.backgrounds_dir:
             from ddfho.render.appearance import list_background_images
@@ -84,21 +96,33 @@ class SampleMaker:
         from ddfho.grasp import ObjectSDF
         from ddfho.shapes import save_object
 
+        if object_index in self._refused:  # tried once: the same reason, without reading it again
+            raise self._refused[object_index]
         if object_index not in self._object_cache:
             if len(self._object_cache) > 8:
                 self._object_cache.clear()
             try:
                 obj = self.source.get(object_index, self.settings.seed)
             except DdfhoError as exc:  # e.g. an unreadable user mesh: skip its samples
-                raise SampleFailed(str(exc)) from None
-            if not obj.watertight:
-                raise SampleFailed(f"object {obj.instance_id} ({obj.source}) is not watertight after repair; skipped")
+                if self.source.is_procedural:
+                    raise SampleFailed(str(exc)) from None
+                file = str(self.source.files[object_index % len(self.source.files)])
+                self.outcomes[object_index] = {"file": file, "status": "refused", "reason": str(exc)}
+                self._refused[object_index] = ObjectRefused(str(exc), file)
+                raise self._refused[object_index] from None
+            if not self.source.is_procedural:
+                self.outcomes[object_index] = {"file": obj.source, "status": "rebuilt" if obj.rebuilt else "kept",
+                                               "reason": obj.rebuilt}
             mesh = obj.to_trimesh()
             rel = Path("objects") / f"{obj.instance_id}.ply"
             if not (self.root / rel).exists():
                 save_object(obj, self.root / rel)
             self._object_cache[object_index] = (obj, mesh, ObjectSDF(mesh), rel)
         return self._object_cache[object_index]
+
+    def outcome(self, index: int) -> dict | None:
+        """What happened to sample ``index``'s user mesh (None: procedural, or not loaded)."""
+        return self.outcomes.get(self.plan(index).object_index)
 
     # --------------------------------------------------------------- one sample
     def make(self, index: int) -> dict:
@@ -141,7 +165,8 @@ class SampleMaker:
 
         appearance = sample_appearance(sample_rng(s.seed, index, "appearance"), self.backgrounds)
         result = render_sample((hand_cam.vertices, hand_cam.faces), (obj_cam.vertices, obj_cam.faces), K,
-                               s.width, s.height, appearance=appearance, samples=s.samples, device=self.device)
+                               s.width, s.height, appearance=appearance, samples=s.samples, device=self.device,
+                               object_surface=obj.surface)
         if result.visible_object_ratio < s.min_visible_ratio:
             raise SampleFailed(f"visible object ratio {result.visible_object_ratio:.2f} < {s.min_visible_ratio}")
         t_render = time.perf_counter()
@@ -174,6 +199,9 @@ class SampleMaker:
                 "category": obj.category,
                 "source": obj.source,
                 "mesh": str(rel),
+                "rebuilt": obj.rebuilt,
+                "look": obj.surface.kind if obj.surface is not None else "procedural",
+                "file_to_object": obj.file_to_object,  # user file -> this mesh (None: procedural)
                 "object_to_camera": T,
                 "object_to_hand": ray_meta["object_to_hand"],
                 "extents": obj.extents,

@@ -33,6 +33,9 @@ class SynthSettings:
     rays: ground-truth rays per sample; mirrored_pairs: symmetric ray pairs stored
         for symmetric objects.
     min_visible_ratio: samples whose object is less visible are re-drawn (ObMan: 0.4).
+    up: the user meshes' up axis (``"y"`` for glTF / ShapeNet files), turned to +z.
+    object_scale: metres per file unit of the user meshes, or a unit name (mm, cm, in,
+        ...); None: the automatic size rule (``docs/shapes.md``).
     """
 
     seed: int = 0
@@ -50,6 +53,8 @@ class SynthSettings:
     mirrored_pairs: int | None = None  # default: min(4096, rays // 8)
     min_visible_ratio: float = 0.4
     hand_model: str = "open"  # or the path of a MANO_RIGHT.pkl
+    up: str = "z"
+    object_scale: str | float | None = None
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -65,6 +70,10 @@ class SynthSettings:
             raise DdfhoError("focal must be > 0, samples >= 1, grasps-per-object >= 1 and rays >= 1000")
         if not 0.0 <= self.min_visible_ratio < 1.0:
             raise DdfhoError("min-visible-ratio must be in [0, 1)")
+        from ddfho.shapes.user_mesh import _rotation_to_z, parse_scale
+
+        _rotation_to_z(self.up)  # raises on a bad axis name
+        parse_scale(self.object_scale)  # raises on a bad scale
         if self.mirrored_pairs is None:
             self.mirrored_pairs = min(4096, self.rays // 8)
         if not 0 <= self.mirrored_pairs <= self.rays // 2:
@@ -83,8 +92,13 @@ class SynthSettings:
         return d
 
 
+#: Settings added after datasets were first written: a dataset.json without them was
+#: made with these values.
+_ADDED_DEFAULTS = {"up": "z", "object_scale": None}
+
+
 def _comparable(d: dict) -> dict:
-    return {k: v for k, v in d.items() if k not in ("extra",)}
+    return {**_ADDED_DEFAULTS, **{k: v for k, v in d.items() if k not in ("extra",)}}
 
 
 def open_dataset(root: Path, settings: SynthSettings) -> None:
