@@ -1,69 +1,143 @@
 """Seconds per training step of a config on this machine, split into the image
-encoder, the ray queries (forward) and the backward pass, for several ray budgets.
+encoder, the ray queries (forward and loss), the backward pass and the optimiser
+step, for several ray budgets; optionally beside an older checkout of ddfho.
 
     .venv/bin/python bench/train_step.py --data DIR [--config configs/cpu.yaml] [--rays 4096:512 1024:256]
+        [--reference OLD/core] [--threads N]
 
-DIR is any ddfho dataset with at least --batch training samples.  Each figure is the
-median of --repeat steps after one warm-up step.
+DIR is any ddfho dataset with at least --batch training samples. Each figure is the
+median of --repeat steps after one warm-up step, on one fixed batch (the loss is
+DDF-HO's, ``ddfho.model.losses.ddf_loss``). ``--reference OLD/core`` (the ``core``
+folder of another checkout, e.g. ``git worktree add /tmp/old <commit>``) times that
+code too, in its own process, one step of each in turn so that both see the same load
+on a shared machine; both processes run the same measuring code below.
+Also printed: seconds to build one training item (the data pipeline, per sample).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
-import torch
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads OpenMP; see docs/BENCHMARKS.md
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def step_times(cfg, data: str, batch_size: int, repeat: int) -> dict:
+def _worker(args) -> None:
+    """One process: build the batch and the model, then time one step per "step" line on stdin."""
+    import torch
+
+    from ddfho.config import load_config
     from ddfho.data.factory import build_dataset
     from ddfho.model.factory import build_model
+    from ddfho.model.losses import ddf_loss
 
-    ds = build_dataset(data, "train", cfg, train=True)
-    items = [ds[i % len(ds)] for i in range(batch_size)]
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    rays, sym = args.spec.split(":")
+    cfg = load_config(args.config, [f"data.rays_per_object={rays}", f"data.sym_pairs_per_object={sym}"])
+    cfg.train.batch_size = args.batch
+    ds = build_dataset(args.data, "train", cfg, train=True)
+    t0 = time.perf_counter()
+    items = [ds[i % len(ds)] for i in range(args.batch)]
+    item_s = (time.perf_counter() - t0) / args.batch
     batch = {k: torch.stack([it[k] for it in items]) for k in items[0] if isinstance(items[0][k], torch.Tensor)}
+    torch.manual_seed(0)
     model = build_model(cfg.model)
     opt = torch.optim.Adam(model.parameters(), 1e-4)
-    times = {"encode": [], "forward": [], "backward": []}
-    for rep in range(repeat + 1):
+
+    def step() -> dict:
         t0 = time.perf_counter()
         model.encode_image(batch)
         t1 = time.perf_counter()
-        pred, _ = model.forward_train(batch)  # encodes again: forward = this minus the encoder
+        pred, sym_pred = model.forward_train(batch)  # encodes again: queries = this minus the encoder
+        loss, _ = ddf_loss(pred, batch, cfg.loss, sym_pred)
         t2 = time.perf_counter()
-        (pred["dist"].mean() + pred["vis_logit"].mean()).backward()
+        opt.zero_grad()
+        loss.backward()
         t3 = time.perf_counter()
         opt.step()
-        opt.zero_grad()
-        if rep:
-            times["encode"].append(t1 - t0)
-            times["forward"].append(t2 - t1 - (t1 - t0))
-            times["backward"].append(t3 - t2)
-    return {k: statistics.median(v) for k, v in times.items()}
+        t4 = time.perf_counter()
+        return {"encode": t1 - t0, "queries": t2 - t1 - (t1 - t0), "backward": t3 - t2, "optimiser": t4 - t3,
+                "loss": float(loss)}
+
+    step()
+    print(json.dumps({"ready": True, "item_s": item_s, "threads": torch.get_num_threads(),
+                      "pairs": float((batch["sym_mask"] * batch["sym_hit"]).mean())}), flush=True)
+    for line in sys.stdin:
+        if line.strip() != "step":
+            break
+        print(json.dumps(step()), flush=True)
+
+
+def _start(core: Path, args, spec: str) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(core)}
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--spec", spec, "--data", args.data,
+           "--config", args.config, "--batch", str(args.batch), "--threads", str(args.threads or 0)]
+    return subprocess.Popen(cmd, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=os.getcwd())
+
+
+def _read(proc: subprocess.Popen) -> dict:
+    line = proc.stdout.readline()
+    if not line:
+        raise SystemExit(f"a timing process ended early (exit {proc.wait()}); run it alone to see its error")
+    return json.loads(line)
 
 
 def main() -> None:
-    from ddfho.config import load_config
-
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", required=True)
     p.add_argument("--config", default="configs/cpu.yaml")
     p.add_argument("--rays", nargs="+", default=["4096:512", "1024:256"], metavar="RAYS:SYM_PAIRS")
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice)")
+    p.add_argument("--reference", type=Path, help="the core/ folder of another ddfho checkout to time beside this one")
+    p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--spec", help=argparse.SUPPRESS)
     args = p.parse_args()
-    print(f"{os.cpu_count()} cores, {torch.get_num_threads()} torch threads, load {os.getloadavg()[0]:.1f}; "
+    if args.worker:
+        _worker(args)
+        return
+    if args.reference is not None and not (args.reference / "ddfho" / "__init__.py").is_file():
+        raise SystemExit(f"--reference {args.reference} has no ddfho package; pass the core/ folder of a checkout")
+    print(f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, OMP_WAIT_POLICY={os.environ['OMP_WAIT_POLICY']}; "
           f"{args.config}, batch {args.batch}")
+    versions = {"this": ROOT / "core"}
+    if args.reference is not None:
+        versions["reference"] = args.reference.resolve()
     for spec in args.rays:
         rays, sym = spec.split(":")
-        cfg = load_config(args.config, [f"data.rays_per_object={rays}", f"data.sym_pairs_per_object={sym}"])
-        cfg.train.batch_size = args.batch
-        t = step_times(cfg, args.data, args.batch, args.repeat)
-        total = sum(t.values())
-        print(f"rays {rays} + {sym} mirrored pairs per object: encode {t['encode']:.2f} s, queries "
-              f"{t['forward']:.2f} s, backward {t['backward']:.2f} s, step {total:.2f} s")
+        procs = {name: _start(core, args, spec) for name, core in versions.items()}
+        info = {name: _read(proc) for name, proc in procs.items()}
+        times = {name: [] for name in procs}
+        for _ in range(args.repeat):
+            for name, proc in procs.items():  # one step each in turn: both see the same load
+                proc.stdin.write("step\n")
+                proc.stdin.flush()
+                times[name].append(_read(proc))
+        for proc in procs.values():
+            proc.stdin.close()
+            proc.wait()
+        steps = {}
+        for name, ts in times.items():
+            t = {k: statistics.median(x[k] for x in ts) for k in ("encode", "queries", "backward", "optimiser")}
+            steps[name] = statistics.median(sum(x[k] for k in t) for x in ts)
+            print(f"[{name}] rays {rays} + {sym} mirrored pairs per object ({info[name]['threads']} threads, "
+                  f"{100 * info[name]['pairs']:.0f} % of pairs weighed): encode {t['encode']:.2f} s, queries "
+                  f"{t['queries']:.2f} s, backward {t['backward']:.2f} s, optimiser {t['optimiser']:.2f} s, "
+                  f"step {steps[name]:.2f} s; loss {ts[0]['loss']:.6f}; data {info[name]['item_s']:.3f} s per item")
+        if "reference" in steps:
+            print(f"rays {rays} + {sym}: step {steps['this']:.2f} s against {steps['reference']:.2f} s, "
+                  f"{steps['reference'] / steps['this']:.2f}x faster")
+    print(f"load {os.getloadavg()[0]:.1f} at the end")
 
 
 if __name__ == "__main__":

@@ -101,13 +101,8 @@ def compute_loss(model, batch: dict, cfg: Config):
         total, parts = sdf_loss(model(batch), batch)
         return total, {f"loss_{k}": v for k, v in parts.items() if k != "total"}
     if cfg.loss.symmetry:
-        # one forward (through DDP's wrapper) for the batch rays and both mirrored sets
-        r, m = batch[keys.RAYS_O].shape[1], batch[keys.SYM_A_O].shape[1]
-        o = torch.cat([batch[keys.RAYS_O], batch[keys.SYM_A_O], batch[keys.SYM_B_O]], 1)
-        d = torch.cat([batch[keys.RAYS_D], batch[keys.SYM_A_D], batch[keys.SYM_B_D]], 1)
-        out = model(batch, rays_o=o, rays_d=d)
-        pred = {k: v[:, :r] for k, v in out.items()}
-        sym = {"dist_a": out["dist"][:, r:r + m], "dist_b": out["dist"][:, r + m:]}
+        # one forward (through DDP's wrapper) for the batch rays and the mirrored pairs the loss weighs
+        pred, sym = model(batch, pairs=True)
     else:
         pred, sym = model(batch), None
     total, parts = ddf_loss(pred, batch, cfg.loss, sym_pred=sym)

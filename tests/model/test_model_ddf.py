@@ -53,7 +53,7 @@ def test_visibility_learns_both_labels():
     model = build_model(small_model_config())
     opt = torch.optim.Adam(model.parameters(), lr=5e-3)
     cfg = LossConfig(symmetry=False)
-    for _ in range(40):
+    for _ in range(80):  # 40 steps sat at the 0.99 bound, on either side by float rounding alone
         loss, _ = ddf_loss(model(b), b, cfg)
         opt.zero_grad()
         loss.backward()

@@ -1,6 +1,7 @@
 """Networks: DDF-HO (:class:`DDFHO`), the IHOI-style SDF baseline (:class:`SDFBaseline`), their losses.
 
-Modules: :mod:`encoder` (ResNet pyramid, :func:`sample_features`), :mod:`positional`
+Modules: :mod:`encoder` (ResNet pyramid, :func:`sample_features`), :mod:`feature_table`
+(the pyramid as one channel-last table, sampled by one embedding-bag lookup), :mod:`positional`
 (NeRF encoding), :mod:`ray_features` (F2D / RFA), :mod:`hand_features` (F3D^G, F3D^L),
 :mod:`mlp` (decoder), :mod:`ddf`, :mod:`sdf`, :mod:`losses`, :mod:`factory`.
 Models consume the batch dict of :mod:`ddfho.data.batch`.
@@ -9,6 +10,7 @@ Models consume the batch dict of :mod:`ddfho.data.batch`.
 from ddfho.model.ddf import DDFHO
 from ddfho.model.encoder import ImageEncoder, sample_features
 from ddfho.model.factory import build_model, count_parameters
+from ddfho.model.feature_table import FeatureTable, feature_table, sample_table
 from ddfho.model.hand_features import (
     GLOBAL_HAND_DIM,
     HandFeatures,
@@ -26,7 +28,8 @@ from ddfho.model.sdf import SDFBaseline
 
 __all__ = [
     "DDFHO", "SDFBaseline", "build_model", "count_parameters",
-    "ImageEncoder", "sample_features", "PositionalEncoding", "positional_dim",
+    "ImageEncoder", "sample_features", "FeatureTable", "feature_table", "sample_table",
+    "PositionalEncoding", "positional_dim",
     "RayFeatureAggregation", "RayProjection", "project_rays",
     "HandFeatures", "LocalHandFeature", "global_hand_feature", "local_hand_feature", "local_hand_dim",
     "points_in_joint_frames", "GLOBAL_HAND_DIM", "SkipMLP",

@@ -18,6 +18,7 @@ from ddfho.data import batch as B
 from ddfho.errors import DdfhoError
 from ddfho.model import _inputs
 from ddfho.model.encoder import ImageEncoder
+from ddfho.model.feature_table import FeatureTable, feature_table
 from ddfho.model.hand_features import HandFeatures
 from ddfho.model.mlp import SkipMLP
 from ddfho.model.positional import PositionalEncoding
@@ -29,7 +30,8 @@ class DDFHO(nn.Module):
 
     ``forward(batch, rays_o=None, rays_d=None) -> {"vis_logit": (B, R), "dist": (B, R)}``
     (the batch's rays by default). For many ray chunks of one image use
-    ``pyramid = encode_image(batch)`` then ``query(pyramid, batch, rays_o, rays_d)``.
+    ``table = feature_table(encode_image(batch))`` then ``query(table, batch, rays_o, rays_d)``.
+    Inside, rays of all images are one flat list (:meth:`query_flat`).
     Batch keys used: image, K, norm_to_cam, joints_n, joint_frames_n (+ rays_o, rays_d).
     """
 
@@ -54,45 +56,68 @@ class DDFHO(nn.Module):
         _inputs.require(batch, B.IMAGE)
         return self.encoder(batch[B.IMAGE])
 
-    def features(self, pyramid: list[torch.Tensor], batch: dict, rays_o: torch.Tensor, rays_d: torch.Tensor) -> torch.Tensor:
-        """The MLP input F (B, R, in_dim) = [gamma(P), gamma(theta), F2D, F3D]."""
+    def query_flat(self, table: FeatureTable, batch: dict, rays_o: torch.Tensor, rays_d: torch.Tensor,
+                   image: torch.Tensor) -> dict[str, torch.Tensor]:
+        """DDF values of a flat list of rays (N, 3) of the batch's images ``image`` (N,) long.
+
+        ``table`` is :func:`~ddfho.model.feature_table.feature_table` of the encoded batch.
+        Returns {"vis_logit": (N,), "dist": (N,)}.
+        """
         _inputs.require(batch, B.K, B.NORM_TO_CAM, B.JOINTS_N, B.JOINT_FRAMES_N)
         w, h = _inputs.image_size(batch)
-        parts = [self.pe_origin(rays_o), self.pe_dir(rays_d),
-                 self.ray_features(pyramid, rays_o, rays_d, batch[B.K], batch[B.NORM_TO_CAM], w, h)]
-        f3d = self.hand_features(rays_o, rays_d, batch[B.JOINTS_N], batch[B.JOINT_FRAMES_N])
+        ray = torch.cat((self.pe_origin(rays_o), self.pe_dir(rays_d)), -1)  # (N, ray_dim), no gradient
+        parts = [ray, self.ray_features.flat(table, rays_o, rays_d, image, batch[B.K], batch[B.NORM_TO_CAM], w, h)]
+        f3d = self.hand_features.flat(rays_o, rays_d, image, batch[B.JOINTS_N], batch[B.JOINT_FRAMES_N])
         if f3d is not None:
-            parts.append(f3d.to(parts[0].dtype))
-        return torch.cat(parts, -1)
+            parts.append(f3d.to(ray.dtype))
+        hid, h_vis = self.mlp(torch.cat(parts, -1), ray)
+        return {"vis_logit": self.vis_head(h_vis)[:, 0], "dist": self.dist_head(hid)[:, 0]}
 
-    def query(self, pyramid: list[torch.Tensor], batch: dict, rays_o: torch.Tensor | None = None,
+    def query(self, pyramid: list[torch.Tensor] | FeatureTable, batch: dict, rays_o: torch.Tensor | None = None,
               rays_d: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """DDF values of rays (B, R, 3) given an encoded image -> {"vis_logit": (B, R), "dist": (B, R)}."""
+        """DDF values of rays (B, R, 3) given an encoded image -> {"vis_logit": (B, R), "dist": (B, R)}.
+
+        ``pyramid``: :meth:`encode_image`'s output, or its feature table (to query many chunks).
+        """
         rays_o, rays_d = _inputs.rays(batch, rays_o, rays_d)
-        f = self.features(pyramid, batch, rays_o, rays_d)
-        h, h_vis = self.mlp(f, f[..., : self.ray_dim])
-        return {"vis_logit": self.vis_head(h_vis)[..., 0], "dist": self.dist_head(h)[..., 0]}
+        table = pyramid if isinstance(pyramid, FeatureTable) else feature_table(pyramid)
+        b, r = rays_o.shape[:2]
+        image = torch.arange(b, device=rays_o.device).repeat_interleave(r)
+        out = self.query_flat(table, batch, rays_o.reshape(b * r, 3), rays_d.reshape(b * r, 3), image)
+        return {k: v.reshape(b, r) for k, v in out.items()}
 
     def forward(self, batch: dict, rays_o: torch.Tensor | None = None,
-                rays_d: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+                rays_d: torch.Tensor | None = None, pairs: bool = False):
+        """:meth:`query` of the batch's (or the given) rays; with ``pairs``, :meth:`forward_train` instead
+        (so a DDP wrapper's forward can run it)."""
+        if pairs:
+            return self.forward_train(batch, symmetry=True)
         return self.query(self.encode_image(batch), batch, rays_o, rays_d)
 
     def forward_train(self, batch: dict, symmetry: bool = True) -> tuple[dict, dict | None]:
-        """One encoder pass and one MLP pass over rays and (if ``symmetry``) both mirrored sets.
+        """One encoder pass and one MLP pass over the rays and (if ``symmetry``) the mirrored pairs.
 
         Returns ``(pred, sym_pred)``: ``pred`` as :meth:`forward` for the batch's rays;
         ``sym_pred`` {"dist_a": (B, M), "dist_b": (B, M)} (None without symmetry), the
-        input :func:`ddfho.model.losses.ddf_loss` expects.
+        input :func:`ddfho.model.losses.ddf_loss` expects. Only the pairs the symmetry
+        loss weighs (``sym_mask * sym_hit > 0``) are queried; the others cost nothing
+        and read 0 in both sets, where the loss gives them no weight.
         """
-        pyramid = self.encode_image(batch)
+        table = feature_table(self.encode_image(batch))
         rays_o, rays_d = _inputs.rays(batch, None, None)
         if not symmetry:
-            return self.query(pyramid, batch, rays_o, rays_d), None
-        _inputs.require(batch, B.SYM_A_O, B.SYM_A_D, B.SYM_B_O, B.SYM_B_D)
-        r, m = rays_o.shape[1], batch[B.SYM_A_O].shape[1]
-        o = torch.cat((rays_o, batch[B.SYM_A_O], batch[B.SYM_B_O]), 1)
-        d = torch.cat((rays_d, batch[B.SYM_A_D], batch[B.SYM_B_D]), 1)
-        out = self.query(pyramid, batch, o, d)
-        pred = {k: v[:, :r] for k, v in out.items()}
-        sym = {"dist_a": out["dist"][:, r: r + m], "dist_b": out["dist"][:, r + m:]}
+            return self.query(table, batch, rays_o, rays_d), None
+        _inputs.require(batch, B.SYM_A_O, B.SYM_A_D, B.SYM_B_O, B.SYM_B_D, B.SYM_HIT, B.SYM_MASK)
+        b, r = rays_o.shape[:2]
+        m = batch[B.SYM_A_O].shape[1]
+        pair_img, pair_j = ((batch[B.SYM_MASK] * batch[B.SYM_HIT]) > 0).nonzero(as_tuple=True)
+        image = torch.arange(b, device=rays_o.device).repeat_interleave(r)
+        o = torch.cat((rays_o.reshape(b * r, 3), batch[B.SYM_A_O][pair_img, pair_j], batch[B.SYM_B_O][pair_img, pair_j]))
+        d = torch.cat((rays_d.reshape(b * r, 3), batch[B.SYM_A_D][pair_img, pair_j], batch[B.SYM_B_D][pair_img, pair_j]))
+        out = self.query_flat(table, batch, o, d, torch.cat((image, pair_img, pair_img)))
+        pred = {k: v[: b * r].reshape(b, r) for k, v in out.items()}
+        n = pair_img.shape[0]
+        zeros = out["dist"].new_zeros(b, m)
+        sym = {"dist_a": zeros.index_put((pair_img, pair_j), out["dist"][b * r: b * r + n]),
+               "dist_b": zeros.index_put((pair_img, pair_j), out["dist"][b * r + n:])}
         return pred, sym

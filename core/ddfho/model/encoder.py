@@ -90,14 +90,23 @@ class ImageEncoder(nn.Module):
         if image.dim() != 4 or image.shape[1] != 3:
             raise DdfhoError(f"image has shape {tuple(image.shape)}, expected (B, 3, S, S) RGB in [0, 1]")
         x = (image - self.mean.to(image.dtype)) / self.std.to(image.dtype)
-        x = self.stem(x)
+        # channels-last: faster convolutions on CPU, and the maps come out ready for the channel-last projection
+        x = self.stem(x.contiguous(memory_format=torch.channels_last))
         feats = [x]
         if self.levels > 1:
             x = self.pool(x)
             for stage in self.stages:
                 x = stage(x)
                 feats.append(x)
-        return [p(f) for p, f in zip(self.proj, feats)]
+        return [_project(p, f) for p, f in zip(self.proj, feats)]
+
+
+def _project(conv: nn.Conv2d, fmap: torch.Tensor) -> torch.Tensor:
+    """``conv(fmap)`` of a 1x1 conv as a linear map over channel-last pixels: the same values, a (B, C, H, W)
+    view of channel-last memory (so :func:`ddfho.model.feature_table.feature_table` needs no copy), and on
+    CPU faster than the 1x1 convolution's backward."""
+    out = F.linear(fmap.permute(0, 2, 3, 1), conv.weight.flatten(1), conv.bias)  # (B, H, W, C)
+    return out.permute(0, 3, 1, 2)
 
 
 def sample_features(pyramid: list[torch.Tensor], grid: torch.Tensor) -> torch.Tensor:

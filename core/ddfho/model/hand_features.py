@@ -2,7 +2,9 @@
 
 Inputs are in the normalised frame: rays (B, R, 3), ``joints_n`` (B, 21, 3) extended
 joints, ``joint_frames_n`` (B, 16, 4, 4) joint -> normalised rigid transforms.
-Everything is vectorised over (B, R).
+Everything is vectorised over (B, R). :meth:`HandFeatures.flat` computes the same
+features for a flat list of rays (N, 3) of several hands, each per-hand quantity
+(inverse joint frames, bones, geodesic distances) once per hand.
 """
 
 from __future__ import annotations
@@ -14,9 +16,9 @@ from torch import nn
 
 from ddfho.geometry.camera import invert_transform
 from ddfho.geometry.frames import transform_directions, transform_points
-from ddfho.geometry.geodesic import nearest_joints_geodesic
-from ddfho.geometry.segments import ClosestBone, closest_bone
-from ddfho.hand.skeleton import NUM_JOINTS
+from ddfho.geometry.geodesic import bone_lengths, joint_geodesic_matrix, nearest_joints_geodesic
+from ddfho.geometry.segments import ClosestBone, bone_endpoints, closest_bone
+from ddfho.hand.skeleton import BONES, NUM_JOINTS
 
 #: Size of F3D^G: origin and direction in each of the 16 joint frames.
 GLOBAL_HAND_DIM = NUM_JOINTS * 6
@@ -81,6 +83,107 @@ def local_hand_dim(k: int, with_distance: bool = True) -> int:
     return 3 * int(k) + int(with_distance)
 
 
+def in_joint_frames(points: torch.Tensor, image: torch.Tensor, inv_frames: torch.Tensor,
+                    translate: bool = True) -> torch.Tensor:
+    """Points (or, with ``translate`` False, directions) (N, 3) of hands ``image`` (N,) in each of
+    their hand's joint frames -> (N, 16, 3); ``inv_frames`` (B, 16, 4, 4) normalised -> joint.
+
+    One (n_b, 3) x (3, 48) product per hand (the rays of a hand need not be contiguous).
+    """
+    rot = inv_frames[..., :3, :3].transpose(-1, -2).permute(0, 2, 1, 3).reshape(-1, 3, 3 * NUM_JOINTS)  # (B, 3, 48)
+    shift = inv_frames[..., :3, 3].reshape(-1, 3 * NUM_JOINTS)  # (B, 48)
+    out = points.new_empty(points.shape[0], 3 * NUM_JOINTS)
+    for b in range(inv_frames.shape[0]):
+        sel = (image == b).nonzero()[:, 0]
+        if sel.numel():
+            mine = points[sel] @ rot[b]
+            out[sel] = mine + shift[b] if translate else mine
+    return out.reshape(-1, NUM_JOINTS, 3)
+
+
+def flat_global_hand_feature(rays_o: torch.Tensor, rays_d: torch.Tensor, image: torch.Tensor,
+                             inv_frames: torch.Tensor) -> torch.Tensor:
+    """F3D^G of rays (N, 3) of hands ``image`` (N,): as :func:`global_hand_feature`, (N, 96).
+
+    ``inv_frames`` (B, 16, 4, 4): normalised -> joint transforms of each hand.
+    """
+    o = in_joint_frames(rays_o, image, inv_frames)
+    d = in_joint_frames(rays_d, image, inv_frames, translate=False)
+    return torch.cat((o, d), -1).flatten(-2)
+
+
+def _dot(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    return (x * y).sum(-1)
+
+
+def flat_closest_bone(rays_o: torch.Tensor, rays_d: torch.Tensor, bone_a: torch.Tensor,
+                      bone_b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The nearest bone of each ray: :func:`ddfho.geometry.segments.closest_bone` for rays (N, 3) with
+    bones (N, nb, 3) of their own hand.
+
+    The same four candidates per bone as :func:`~ddfho.geometry.segments.closest_points_ray_segment`
+    (interior, s = 0, u = 0, u = 1), but their squared distances come from the dot products already
+    at hand, ``|r + s d - u e|^2 = r.r + s (s d.d + 2 d.r) + u (u e.e - 2 e.r) - 2 s u d.e``, instead of
+    forming 4 nb points per ray; the first minimum over (bone, candidate) wins, as there. Only the chosen
+    pair's points and distance are formed, exactly.
+
+    Returns:
+        ``(bone (N,) long, u (N,), p_ray (N, 3) P^S, dist (N,) |P^S - P^D|, s (N,))``.
+    """
+    o, d = rays_o[:, None], rays_d[:, None]
+    e = bone_b - bone_a
+    r = o - bone_a
+    dd, ee, de, dr, er, rr = _dot(d, d), _dot(e, e), _dot(d, e), _dot(d, r), _dot(e, r), _dot(r, r)
+    tiny = torch.finfo(dd.dtype).tiny
+    dd_safe = dd.clamp_min(tiny)
+    ee_pos = ee > tiny
+    ee_safe = torch.where(ee_pos, ee, torch.ones_like(ee))
+    zero = torch.zeros_like(ee)
+    denom = dd * ee - de * de
+    ok = denom > 1e-12 * dd * ee
+    denom_safe = torch.where(ok, denom, torch.ones_like(denom))
+    s_in = (de * er - ee * dr) / denom_safe
+    u_in = (dd * er - de * dr) / denom_safe
+    ok = ok & (s_in >= 0) & (u_in >= 0) & (u_in <= 1)
+    s_all = torch.stack((torch.where(ok, s_in, zero), zero, (-dr / dd_safe).clamp_min(0.0),
+                         ((de - dr) / dd_safe).clamp_min(0.0)), -1)  # (N, nb, 4)
+    u_all = torch.stack((torch.where(ok, u_in, zero), torch.where(ee_pos, (er / ee_safe).clamp(0.0, 1.0), zero),
+                         zero, torch.ones_like(ee)), -1)
+    dd4, ee4, de4, dr4, er4 = (t[..., None] for t in (dd.expand_as(ee), ee, de, dr, er))
+    d2 = rr[..., None] + s_all * (s_all * dd4 + 2.0 * dr4) + u_all * (u_all * ee4 - 2.0 * er4) - 2.0 * s_all * u_all * de4
+    n, nb = ee.shape
+    pick = d2.reshape(n, nb * 4).argmin(-1)  # bone-major: the lower bone, then the earlier candidate wins ties
+    bone = torch.div(pick, 4, rounding_mode="floor")
+    rows = torch.arange(n, device=rays_o.device)
+    s = s_all.reshape(n, -1)[rows, pick]
+    u = u_all.reshape(n, -1)[rows, pick]
+    p_ray = rays_o + s[:, None] * rays_d
+    p_skel = bone_a[rows, bone] + u[:, None] * e[rows, bone]
+    return bone, u, p_ray, (p_ray - p_skel).norm(dim=-1), s
+
+
+def flat_local_hand_feature(rays_o: torch.Tensor, rays_d: torch.Tensor, image: torch.Tensor, joints_n: torch.Tensor,
+                            inv_frames: torch.Tensor, k: int = 8, with_distance: bool = True) -> torch.Tensor:
+    """F3D^L of rays (N, 3) of hands ``image`` (N,): as :func:`local_hand_feature`'s ``feature``, (N, 3k [+ 1]).
+
+    ``joints_n`` (B, 21, 3); ``inv_frames`` (B, 16, 4, 4) normalised -> joint.
+    """
+    bone_a, bone_b = bone_endpoints(joints_n)  # (B, nb, 3)
+    best, u, p_ray, dist, _ = flat_closest_bone(rays_o, rays_d, bone_a[image], bone_b[image])
+    # geodesic distance from P^D on bone (a, b) to each joint n: min(u L + D[a, n], (1 - u) L + D[b, n])
+    D = joint_geodesic_matrix(joints_n)  # (B, 21, 21)
+    lengths = bone_lengths(joints_n)  # (B, nb)
+    ends = torch.as_tensor(BONES, dtype=torch.long, device=rays_o.device)[best]  # (N, 2)
+    length = lengths[image, best][:, None]
+    uu = u[:, None]
+    geo = torch.minimum(uu * length + D[image, ends[:, 0], :NUM_JOINTS],
+                        (1.0 - uu) * length + D[image, ends[:, 1], :NUM_JOINTS])  # (N, 16)
+    nearest = torch.sort(geo, dim=-1, stable=True)[1][:, : int(k)]  # (N, k), ties to the lower joint
+    local = in_joint_frames(p_ray, image, inv_frames)  # (N, 16, 3)
+    feat = torch.gather(local, 1, nearest[..., None].expand(-1, -1, 3)).flatten(-2)  # (N, 3 k)
+    return torch.cat((feat, dist[:, None]), -1) if with_distance else feat
+
+
 class HandFeatures(nn.Module):
     """F3D = [F3D^G (if global_hand), F3D^L (if ihf)]: ``forward(rays_o, rays_d, joints_n, joint_frames_n) -> (B, R, out_dim)``.
 
@@ -94,6 +197,24 @@ class HandFeatures(nn.Module):
     @property
     def out_dim(self) -> int:
         return GLOBAL_HAND_DIM * self.global_hand + local_hand_dim(self.k, self.with_distance) * self.ihf
+
+    @torch.no_grad()
+    def flat(self, rays_o: torch.Tensor, rays_d: torch.Tensor, image: torch.Tensor, joints_n: torch.Tensor,
+             joint_frames_n: torch.Tensor) -> torch.Tensor | None:
+        """F3D (N, out_dim) of rays (N, 3) of hands ``image`` (N,) long; joints (B, 21, 3), frames (B, 16, 4, 4).
+
+        No gradient flows (the features are functions of the inputs only).
+        """
+        with torch.autocast(rays_o.device.type, enabled=False):  # geometry in the inputs' precision
+            inv = invert_transform(joint_frames_n)
+            parts = []
+            if self.global_hand:
+                parts.append(flat_global_hand_feature(rays_o, rays_d, image, inv))
+            if self.ihf:
+                parts.append(flat_local_hand_feature(rays_o, rays_d, image, joints_n, inv, self.k, self.with_distance))
+        if not parts:
+            return None
+        return torch.cat(parts, -1) if len(parts) > 1 else parts[0]
 
     def forward(self, rays_o: torch.Tensor, rays_d: torch.Tensor, joints_n: torch.Tensor,
                 joint_frames_n: torch.Tensor) -> torch.Tensor | None:
