@@ -31,7 +31,7 @@ import numpy as np
 from ddfho.errors import DdfhoError
 from ddfho.io_utils import atomic_path, default_mode
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: denoised renders, the whole hand in the frame, redder skin (docs/render.md)
 SPLITS = ("train", "val", "test")
 DEPTH_UNIT = 1e-4  # metres per depth.png step (0.1 mm)
 SEGM_LABELS = {"background": 0, "hand": 1, "object": 2}

@@ -213,7 +213,9 @@ def sample_skin(rng: np.random.Generator) -> SkinSpec:
     # The swatches are display colours; an albedo is a little darker. Jitter brightness
     # and redness slightly so that two draws of the same tone differ.
     lin = lin * rng.uniform(0.7, 0.85)
-    red = rng.uniform(0.0, 0.08)
+    # Living skin is redder than the swatches (blood under the surface; the lightest
+    # swatches would otherwise render as grey plaster, which hand detectors miss).
+    red = rng.uniform(0.04, 0.14)
     lin = lin * np.array([1.0, 1.0 - red, 1.0 - 1.4 * red])
     return SkinSpec(
         tone=float(tone),

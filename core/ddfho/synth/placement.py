@@ -73,3 +73,28 @@ def visible_ratio_estimate(hand_mesh, object_mesh, K: np.ndarray, width: int, he
     if not seen.any():
         return 0.0
     return float(np.mean(d_obj[seen] < d_hand[seen]))
+
+
+#: Hand in frame: the share of the image side kept free at each border.
+FRAME_MARGIN = 0.03
+
+
+def push_into_frame(points: np.ndarray, K: np.ndarray, width: int, height: int, margin: float = FRAME_MARGIN,
+                    max_push: float = 0.6, steps: int = 13) -> np.ndarray | None:
+    """The smallest shift (3,) away from the camera, along the ray through the points'
+    centre, that brings all ``points`` (N, 3, camera frame, metres) into the image with
+    ``margin`` of its side kept free at each border; None when no push up to ``max_push``
+    metres does (the points leave the view sideways).  A detector needs the whole hand
+    in the frame: this keeps it there without changing what the camera looks at."""
+    c = points.mean(0)
+    direction = c / np.linalg.norm(c)
+    lo = np.array([margin * width - 0.5, margin * height - 0.5])
+    hi = np.array([(1 - margin) * width - 0.5, (1 - margin) * height - 0.5])
+    for d in np.linspace(0.0, max_push, steps):
+        p = points + d * direction
+        if (p[:, 2] <= 1e-3).any():
+            continue
+        uv = (p @ K.T)[:, :2] / p[:, 2:]
+        if (uv >= lo).all() and (uv <= hi).all():
+            return d * direction
+    return None

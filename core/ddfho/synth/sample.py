@@ -13,7 +13,7 @@ from ddfho import __version__
 from ddfho.data.sample_format import FORMAT_VERSION, write_sample
 from ddfho.errors import DdfhoError
 from ddfho.geometry.camera import project
-from ddfho.synth.placement import place_pair, visible_ratio_estimate
+from ddfho.synth.placement import place_pair, push_into_frame, visible_ratio_estimate
 from ddfho.synth.plan import plan_sample, sample_rng
 from ddfho.synth.settings import SynthSettings
 
@@ -151,6 +151,14 @@ class SampleMaker:
             placement = place_pair(obj.vertices, grasp.global_orient, grasp.transl, wrist, K, s.width, s.height, p_rng)
             with torch.no_grad():
                 hand_out = self.hand(f(placement.global_orient), f(grasp.pose), f(placement.transl))
+            shift = push_into_frame(hand_out.vertices[0].numpy().astype(np.float64), K, s.width, s.height)
+            if shift is None:
+                continue  # the whole hand does not fit the frame from here
+            if shift.any():  # move the pair back until the whole hand is in the frame
+                placement.object_to_camera[:3, 3] += shift
+                placement.transl = placement.transl + shift
+                with torch.no_grad():
+                    hand_out = self.hand(f(placement.global_orient), f(grasp.pose), f(placement.transl))
             hand_cam = trimesh.Trimesh(hand_out.vertices[0].numpy().astype(np.float64), self.hand.faces.numpy(),
                                        process=False)
             T = placement.object_to_camera
@@ -164,9 +172,11 @@ class SampleMaker:
         from ddfho.render import render_sample, sample_appearance
 
         appearance = sample_appearance(sample_rng(s.seed, index, "appearance"), self.backgrounds)
+        # denoised: a detector trained on photos finds many more of the hands (docs/render.md)
         result = render_sample((hand_cam.vertices, hand_cam.faces), (obj_cam.vertices, obj_cam.faces), K,
                                s.width, s.height, appearance=appearance, samples=s.samples, device=self.device,
-                               object_surface=obj.surface)
+                               object_surface=obj.surface,
+                               denoise=True)
         if result.visible_object_ratio < s.min_visible_ratio:
             raise SampleFailed(f"visible object ratio {result.visible_object_ratio:.2f} < {s.min_visible_ratio}")
         t_render = time.perf_counter()
