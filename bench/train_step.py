@@ -42,7 +42,8 @@ def _worker(args) -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     rays, sym = args.spec.split(":")
-    cfg = load_config(args.config, [f"data.rays_per_object={rays}", f"data.sym_pairs_per_object={sym}"])
+    config, dropped = _known_options(args.config)
+    cfg = load_config(config, [f"data.rays_per_object={rays}", f"data.sym_pairs_per_object={sym}"])
     cfg.train.batch_size = args.batch
     ds = build_dataset(args.data, "train", cfg, train=True)
     t0 = time.perf_counter()
@@ -69,12 +70,39 @@ def _worker(args) -> None:
                 "loss": float(loss)}
 
     step()
-    print(json.dumps({"ready": True, "item_s": item_s, "threads": torch.get_num_threads(),
+    print(json.dumps({"ready": True, "item_s": item_s, "threads": torch.get_num_threads(), "dropped": dropped,
                       "pairs": float((batch["sym_mask"] * batch["sym_hit"]).mean())}), flush=True)
     for line in sys.stdin:
         if line.strip() != "step":
             break
         print(json.dumps(step()), flush=True)
+
+
+def _known_options(path: str) -> tuple[str, list[str]]:
+    """The config at ``path`` less the options this process's ddfho does not know (an older checkout
+    times the same config without them): (path of the config to load, the dropped section.option names)."""
+    import dataclasses
+    import tempfile
+
+    import yaml
+
+    from ddfho import config as C
+
+    data = yaml.safe_load(Path(path).read_text()) or {}
+    sections = {"model": C.ModelConfig, "loss": C.LossConfig, "data": C.DataConfig, "train": C.TrainConfig}
+    dropped = []
+    for name, klass in sections.items():
+        known = {f.name for f in dataclasses.fields(klass)}
+        for key in list(data.get(name) or {}):
+            if key not in known:
+                dropped.append(f"{name}.{key}")
+                del data[name][key]
+    if not dropped:
+        return path, []
+    fh = tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False)
+    with fh:
+        yaml.safe_dump(data, fh)
+    return fh.name, dropped
 
 
 def _start(core: Path, args, spec: str) -> subprocess.Popen:
@@ -133,7 +161,8 @@ def main() -> None:
             print(f"[{name}] rays {rays} + {sym} mirrored pairs per object ({info[name]['threads']} threads, "
                   f"{100 * info[name]['pairs']:.0f} % of pairs weighed): encode {t['encode']:.2f} s, queries "
                   f"{t['queries']:.2f} s, backward {t['backward']:.2f} s, optimiser {t['optimiser']:.2f} s, "
-                  f"step {steps[name]:.2f} s; loss {ts[0]['loss']:.6f}; data {info[name]['item_s']:.3f} s per item")
+                  f"step {steps[name]:.2f} s; loss {ts[0]['loss']:.6f}; data {info[name]['item_s']:.3f} s per item"
+                  + (f"; without {', '.join(info[name]['dropped'])} (unknown to it)" if info[name]["dropped"] else ""))
         if "reference" in steps:
             print(f"rays {rays} + {sym}: step {steps['this']:.2f} s against {steps['reference']:.2f} s, "
                   f"{steps['reference'] / steps['this']:.2f}x faster")

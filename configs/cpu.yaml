@@ -14,6 +14,9 @@ model:
   pe_freqs_origin: 8
   pe_freqs_dir: 4
   sdf_points_per_object: 1536
+  # RFA samples the ray's chord through the domain ball, clipped to the crop (issue 17; the shipped
+  # default model predates it and keeps the fixed segment, recorded in its checkpoint)
+  rfa_segment: chord
 data:
   image_size: 128
   rays_per_object: 1024

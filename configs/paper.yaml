@@ -13,6 +13,7 @@ model:
   rfa: true
   rfa_points: 8
   rfa_heads: 2
+  rfa_segment: fixed  # the paper's segment P..P + rfa_length theta
   global_hand: true
   ihf: true
   ihf_joints: 8

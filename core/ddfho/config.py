@@ -33,6 +33,7 @@ class ModelConfig:
     rfa_points: int = 8  # K_l points along the 2-D ray
     rfa_heads: int = 2
     rfa_length: float = 1.0  # length of the 3-D ray segment projected (normalised units)
+    rfa_segment: str = "fixed"  # the 3-D segment RFA projects: fixed (P..P+rfa_length theta) | chord (in the domain ball, clipped to the crop)
     global_hand: bool = True  # the ray in the 16 joint frames (F3D^G)
     ihf: bool = True  # intersection-aware local hand feature (F3D^L)
     ihf_joints: int = 8  # K_3D
@@ -114,6 +115,8 @@ class Config:
             raise DdfhoError(f"{source}: model.encoder must be resnet18 or resnet34, got {m.encoder!r}")
         if not 1 <= m.vis_head_layer < m.mlp_depth or not 1 <= m.skip_layer < m.mlp_depth:
             raise DdfhoError(f"{source}: vis_head_layer and skip_layer must lie in 1..mlp_depth-1")
+        if m.rfa_segment not in ("fixed", "chord"):
+            raise DdfhoError(f"{source}: model.rfa_segment must be 'fixed' or 'chord', got {m.rfa_segment!r}")
         if not 1 <= m.ihf_joints <= 16:
             raise DdfhoError(f"{source}: model.ihf_joints (K_3D) must be in 1..16")
         if self.data.ray_mix is not None:

@@ -21,14 +21,19 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-import torch
-from torch.utils.data import DataLoader, Sampler
+# OpenMP threads that wait passively at the end of each parallel region: on a machine whose cores
+# other work shares, spinning threads stall every op (5x slower steps measured, docs/BENCHMARKS.md).
+# Read when torch first loads OpenMP, so it acts only when this module imports torch first (as `ddfho train` does).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from ddfho.checkpoint import config_of, load_weights, read_checkpoint, save_checkpoint, set_rng_state
-from ddfho.config import Config
-from ddfho.errors import DdfhoError
-from ddfho.io_utils import atomic_path, hold_folder_lock
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from torch.utils.data import DataLoader, Sampler  # noqa: E402
+
+from ddfho.checkpoint import config_of, load_weights, read_checkpoint, save_checkpoint, set_rng_state  # noqa: E402
+from ddfho.config import Config  # noqa: E402
+from ddfho.errors import DdfhoError  # noqa: E402
+from ddfho.io_utils import atomic_path, hold_folder_lock  # noqa: E402
 
 CSV_FIELDS = ("step", "epoch", "split", "loss", "loss_vis", "loss_dist", "loss_sym", "vis_acc", "dist_l1_m",
               "lr", "seconds")

@@ -43,7 +43,8 @@ class DDFHO(nn.Module):
         self.encoder = ImageEncoder(cfg.encoder, cfg.pyramid_levels, cfg.feature_dim, cfg.encoder_weights)
         self.pe_origin = PositionalEncoding(cfg.pe_freqs_origin)
         self.pe_dir = PositionalEncoding(cfg.pe_freqs_dir)
-        self.ray_features = RayFeatureAggregation(cfg.feature_dim, cfg.rfa, cfg.rfa_points, cfg.rfa_heads, cfg.rfa_length)
+        self.ray_features = RayFeatureAggregation(cfg.feature_dim, cfg.rfa, cfg.rfa_points, cfg.rfa_heads, cfg.rfa_length,
+                                                  cfg.rfa_segment)
         self.hand_features = HandFeatures(cfg.global_hand, cfg.ihf, cfg.ihf_joints)
         self.ray_dim = self.pe_origin.out_dim + self.pe_dir.out_dim
         self.in_dim = self.ray_dim + self.ray_features.out_dim + self.hand_features.out_dim

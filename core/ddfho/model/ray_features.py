@@ -12,6 +12,18 @@ first of them is p itself), and::
 For degenerate rays (the 2-D ray is a dot) the attention term is masked out:
 F2D = F_p, the patch feature as in SDF methods. With ``rfa=False``, F2D = F_p for all rays.
 
+Which 3-D segment is projected (``rfa_segment``):
+
+* ``"fixed"`` (the paper's, and every checkpoint trained before the option): P to
+  ``P + rfa_length * theta``.
+* ``"chord"``: the part of the ray inside the domain ball (radius
+  :data:`DOMAIN_RADIUS`, the ball training rays and reconstruction grids live in),
+  from ``max(0, t_in)`` to ``t_out``; its 2-D image is then clipped to the crop
+  (:func:`clip_to_crop`), so the K_l samples and p (the first of them, the
+  attention's query) lie where the image is. A ray that misses the ball keeps the
+  fixed segment; a 2-D chord wholly outside the crop is left unclipped. Training
+  and reconstruction use the same rule (it lives here, in the model).
+
 The attention is evaluated with the parameters of an ``nn.MultiheadAttention`` but
 reassociated for its single query: ``q_h . (W_k,h f + b_k,h)`` is
 ``(W_k,h^T q_h) . f`` plus a term constant over the keys (which the softmax removes),
@@ -28,6 +40,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
+from ddfho.errors import DdfhoError
 from ddfho.geometry.camera import pixel_to_grid
 from ddfho.geometry.frames import transform_points
 from ddfho.geometry.rays import ImageRay, image_ray
@@ -43,25 +56,82 @@ class RayProjection(NamedTuple):
     image: ImageRay  #: the pixel-space result of image_ray
 
 
+#: Radius of the domain ball (normalised units) whose chord ``rfa_segment: chord`` projects.
+DOMAIN_RADIUS = 1.0
+SEGMENTS = ("fixed", "chord")
+
+
+def ball_chord(rays_o: torch.Tensor, rays_d: torch.Tensor, length: float,
+               radius: float = DOMAIN_RADIUS) -> tuple[torch.Tensor, torch.Tensor]:
+    """Ray parameters ``(s0, s1)`` (N,) of the part of each ray (s >= 0) inside the ball of ``radius``
+    around the origin; rays (N, 3) with unit directions. Rays that miss the ball (or leave it behind
+    them) get the fixed segment ``(0, length)``."""
+    pd = (rays_o * rays_d).sum(-1)
+    disc = pd * pd - ((rays_o * rays_o).sum(-1) - radius * radius)
+    root = disc.clamp_min(0.0).sqrt()
+    s_in, s_out = -pd - root, -pd + root
+    hits = (disc > 0) & (s_out > 0)
+    return torch.where(hits, s_in.clamp_min(0.0), torch.zeros_like(pd)), torch.where(hits, s_out, torch.full_like(pd, length))
+
+
+def clip_to_crop(start: torch.Tensor, end: torch.Tensor, width: int, height: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Clip 2-D segments (N, 2) pixels to the crop ``[-0.5, W - 0.5] x [-0.5, H - 0.5]`` (Liang-Barsky).
+
+    Segments wholly outside the crop come back unchanged.
+    """
+    delta = end - start
+    lo = start.new_tensor([-0.5, -0.5])
+    hi = start.new_tensor([width - 0.5, height - 0.5])
+    safe = torch.where(delta.abs() > 1e-12, delta, torch.ones_like(delta))
+    a, b = (lo - start) / safe, (hi - start) / safe  # crossings of the two bounds, per axis
+    moving = delta.abs() > 1e-12
+    t_enter = torch.where(moving, torch.minimum(a, b), torch.full_like(a, -torch.inf)).amax(-1).clamp_min(0.0)
+    t_leave = torch.where(moving, torch.maximum(a, b), torch.full_like(a, torch.inf)).amin(-1).clamp_max(1.0)
+    still_inside = ((start >= lo) & (start <= hi)) | moving  # a fixed coordinate must lie in the crop
+    ok = (t_enter <= t_leave) & still_inside.all(-1)
+    t0 = torch.where(ok, t_enter, torch.zeros_like(t_enter))[:, None]
+    t1 = torch.where(ok, t_leave, torch.ones_like(t_leave))[:, None]
+    return start + t0 * delta, start + t1 * delta
+
+
 def project_flat_rays(rays_o: torch.Tensor, rays_d: torch.Tensor, K: torch.Tensor, norm_to_cam: torch.Tensor,
-                      width: int, height: int, length: float = 1.0, num_points: int = 8) -> RayProjection:
+                      width: int, height: int, length: float = 1.0, num_points: int = 8,
+                      segment: str = "fixed") -> RayProjection:
     """Project rays with one camera each into the crop.
 
     Args:
         rays_o, rays_d: (N, 3) normalised frame (unit directions).
         K: (N, 3, 3) crop intrinsics of each ray's image. norm_to_cam: (N, 4, 4) normalised -> camera.
         width, height: crop size in pixels.
-        length: |P* - P| in normalised units. num_points: K_l.
+        length: |P* - P| in normalised units (the fixed segment). num_points: K_l.
+        segment: "fixed" or "chord" (module docstring).
     """
-    p_cam = transform_points(norm_to_cam, rays_o[:, None])[:, 0]
-    q_cam = transform_points(norm_to_cam, (rays_o + length * rays_d)[:, None])[:, 0]
-    ir = image_ray(p_cam, q_cam - p_cam, K, 1.0, num_samples=num_points)
+    if segment not in SEGMENTS:
+        raise DdfhoError(f"rfa_segment must be one of {', '.join(SEGMENTS)}, got {segment!r}")
+    if segment == "fixed":
+        p_cam = transform_points(norm_to_cam, rays_o[:, None])[:, 0]
+        q_cam = transform_points(norm_to_cam, (rays_o + length * rays_d)[:, None])[:, 0]
+        ir = image_ray(p_cam, q_cam - p_cam, K, 1.0, num_samples=num_points)
+    else:
+        s0, s1 = ball_chord(rays_o, rays_d, length)
+        p_cam = transform_points(norm_to_cam, (rays_o + s0[:, None] * rays_d)[:, None])[:, 0]
+        q_cam = transform_points(norm_to_cam, (rays_o + s1[:, None] * rays_d)[:, None])[:, 0]
+        ends = image_ray(p_cam, q_cam - p_cam, K, 1.0, num_samples=1)
+        start, end = clip_to_crop(ends.start_px, ends.end_px, width, height)
+        degenerate = ends.degenerate | ((end - start).norm(dim=-1) < 1e-3)
+        w = torch.linspace(0.0, 1.0, int(num_points), dtype=start.dtype, device=start.device)
+        if int(num_points) == 1:
+            w = torch.zeros_like(w)
+        samples = start[:, None, :] + w[:, None] * (end - start)[:, None, :]
+        samples = torch.where(degenerate[:, None, None], start[:, None, :].expand_as(samples), samples)
+        ir = ImageRay(start, end, samples, degenerate)
     return RayProjection(pixel_to_grid(ir.start_px, width, height), pixel_to_grid(ir.samples_px, width, height),
                          ir.degenerate, ir)
 
 
 def project_rays(rays_o: torch.Tensor, rays_d: torch.Tensor, K: torch.Tensor, norm_to_cam: torch.Tensor,
-                 width: int, height: int, length: float = 1.0, num_points: int = 8) -> RayProjection:
+                 width: int, height: int, length: float = 1.0, num_points: int = 8,
+                 segment: str = "fixed") -> RayProjection:
     """Project normalised-frame rays (B, R, 3) of images with K (B, 3, 3), norm_to_cam (B, 4, 4) into the crop.
 
     As :func:`project_flat_rays`, fields shaped (B, R, ...).
@@ -69,7 +139,7 @@ def project_rays(rays_o: torch.Tensor, rays_d: torch.Tensor, K: torch.Tensor, no
     b, r = rays_o.shape[:2]
     per_ray = lambda t: t[:, None].expand(b, r, *t.shape[1:]).reshape(b * r, *t.shape[1:])  # noqa: E731
     proj = project_flat_rays(rays_o.reshape(b * r, 3), rays_d.reshape(b * r, 3), per_ray(K), per_ray(norm_to_cam),
-                             width, height, length, num_points)
+                             width, height, length, num_points, segment)
     shape = lambda t: t.reshape(b, r, *t.shape[1:])  # noqa: E731
     return RayProjection(shape(proj.grid_p), shape(proj.grid_l), shape(proj.degenerate),
                          ImageRay(*(shape(t) for t in proj.image)))
@@ -107,13 +177,16 @@ class RayFeatureAggregation(nn.Module):
         feature_dim: C, the pyramid's channels.
         rfa: aggregate along the 2-D ray (else F2D = F_p).
         num_points: K_l. num_heads: attention heads (C must be divisible by it).
-        length: rfa_length, normalised units.
+        length: rfa_length, normalised units. segment: rfa_segment, "fixed" or "chord" (module docstring).
     """
 
     def __init__(self, feature_dim: int, rfa: bool = True, num_points: int = 8, num_heads: int = 2,
-                 length: float = 1.0) -> None:
+                 length: float = 1.0, segment: str = "fixed") -> None:
         super().__init__()
+        if segment not in SEGMENTS:
+            raise DdfhoError(f"rfa_segment must be one of {', '.join(SEGMENTS)}, got {segment!r}")
         self.feature_dim, self.rfa, self.num_points, self.length = int(feature_dim), bool(rfa), int(num_points), float(length)
+        self.segment = segment
         self.attn = nn.MultiheadAttention(self.feature_dim, int(num_heads), batch_first=True) if self.rfa else None
 
     @property
@@ -127,7 +200,8 @@ class RayFeatureAggregation(nn.Module):
         n = rays_o.shape[0]
         kl = self.num_points if self.rfa else 1
         with torch.no_grad(), torch.autocast(rays_o.device.type, enabled=False):
-            proj = project_flat_rays(rays_o, rays_d, K[image], norm_to_cam[image], width, height, self.length, kl)
+            proj = project_flat_rays(rays_o, rays_d, K[image], norm_to_cam[image], width, height, self.length, kl,
+                                     self.segment)
             grid = proj.grid_l.reshape(n * kl, 2)
             img = image[:, None].expand(n, kl).reshape(n * kl)
         f_l = sample_table(table, grid, img).reshape(n, kl, -1)  # (N, K_l, C)
