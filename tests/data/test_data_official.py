@@ -242,7 +242,8 @@ def test_ho3d(tmp_path, scenes, mano_like):
         rec = ds.record(i)
         # the toolkit: forwardKinematics(handPose, handTrans, handBeta) in OpenGL, then coordChangeMat
         joints_gl = _posed(mano_like, meta["handPose"][:3], meta["handPose"][3:], meta["handTrans"])[1]
-        obj_gl = _raw_vertices(mesh_file) @ Rotation.from_rotvec(meta["objRot"].ravel()).as_matrix().T + meta["objTrans"]
+        rodrigues = Rotation.from_rotvec(meta["objRot"].ravel()).as_matrix()  # cv2.Rodrigues(objRot)[0]
+        obj_gl = _raw_vertices(mesh_file) @ rodrigues.T + meta["objTrans"]
         np.testing.assert_allclose(_reader_hand(mano_like, rec)[1], joints_gl @ FLIP.T, atol=2e-5)
         np.testing.assert_allclose(_reader_object(rec), obj_gl @ FLIP.T, atol=1e-9)
         np.testing.assert_array_equal(rec.K, meta["camMat"])
