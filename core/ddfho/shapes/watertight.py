@@ -116,11 +116,6 @@ def _grid(bounds: np.ndarray, h: float, pad: float):
     return lo, shape
 
 
-def _points(lo: np.ndarray, h: float, idx: np.ndarray) -> np.ndarray:
-    """(N, 3) positions of flat grid indices ``idx`` ... given as (N, 3) integer coordinates."""
-    return lo + h * idx
-
-
 def _surface_sample(mesh, spacing: float, seed: int = 0):
     """(N, 3) points and (N,) face ids, about one point per ``spacing**2`` of area, plus
     the vertices (so that edges and corners are sampled exactly)."""
@@ -156,8 +151,6 @@ def rebuild_watertight(mesh, reason: str = "open", cells: int = GRID_CELLS, targ
     s = max(h, SHELL_FRACTION * largest)
     # a pad that is not a whole number of cells keeps axis-aligned faces off grid planes
     lo, shape = _grid(mesh.bounds, h, pad=t + s + 4.37 * h)
-    if s > 2.0 * h + h:
-        raise DdfhoError("internal: the sheet shell must lie inside the near band")
 
     points, point_faces = _surface_sample(mesh, h / SAMPLES_PER_CELL)
 
@@ -191,7 +184,7 @@ def rebuild_watertight(mesh, reason: str = "open", cells: int = GRID_CELLS, targ
     # cannot tell the sides apart) the exact distance to the nearest sample's triangle,
     # signed by looking ``delta`` further along the way from that triangle to the point
     phi = np.where(d_out > t, -d, d).astype(np.float32)
-    near = np.argwhere(d <= delta + h)
+    near = np.argwhere(d <= max(delta, s) + 1.5 * h)  # holds the shell's outer side too
     x = lo + h * near
     _, nearest = cKDTree(points).query(x, workers=-1)
     faces = point_faces[nearest]
