@@ -74,6 +74,10 @@ class TrainConfig:
     amp: bool = True  # mixed precision on GPU (ignored on CPU)
     seed: int = 0
     grad_clip: float | None = 1.0
+    lr_schedule: str = "constant"  # constant | cosine | linear (decay to lr * lr_final over the run's planned steps)
+    warmup_steps: int = 0  # linear warm-up from lr / warmup_steps to lr
+    lr_final: float = 0.0  # the decayed schedules end at lr * lr_final
+    ema_decay: float = 0.0  # exponential moving average of the weights (e.g. 0.999); 0: none
 
 
 @dataclass
@@ -115,6 +119,12 @@ class Config:
             raise DdfhoError(f"{source}: model.encoder must be resnet18 or resnet34, got {m.encoder!r}")
         if not 1 <= m.vis_head_layer < m.mlp_depth or not 1 <= m.skip_layer < m.mlp_depth:
             raise DdfhoError(f"{source}: vis_head_layer and skip_layer must lie in 1..mlp_depth-1")
+        t = self.train
+        if t.lr_schedule not in ("constant", "cosine", "linear"):
+            raise DdfhoError(f"{source}: train.lr_schedule must be constant, cosine or linear, got {t.lr_schedule!r}")
+        if t.warmup_steps < 0 or not 0.0 <= t.lr_final <= 1.0 or not 0.0 <= t.ema_decay < 1.0:
+            raise DdfhoError(f"{source}: train.warmup_steps must be >= 0, train.lr_final in [0, 1] and "
+                             "train.ema_decay in [0, 1)")
         if m.rfa_segment not in ("fixed", "chord"):
             raise DdfhoError(f"{source}: model.rfa_segment must be 'fixed' or 'chord', got {m.rfa_segment!r}")
         if not 1 <= m.ihf_joints <= 16:

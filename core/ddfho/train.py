@@ -8,6 +8,13 @@
   (seed, epoch, sample), so the resumed run sees the same batches as an
   uninterrupted one; model, optimiser, scaler and RNG states come from the checkpoint.
 * ``RUN/metrics.csv`` (one row per logged step) and ``RUN/curves.png``.
+* The learning rate follows ``train.lr_schedule`` (constant, or a linear warm-up of
+  ``warmup_steps`` then cosine or linear decay to ``lr * lr_final`` at the run's planned
+  last step; :func:`lr_factor`), a function of the step alone, so a resumed run picks it up.
+* With ``train.ema_decay`` an exponential moving average of the weights
+  (:class:`ddfho.model.ema.WeightAverage`) rides along: saved in every checkpoint,
+  validated beside the raw weights (rows ``val_ema``); ``best.pt`` holds whichever
+  weights scored the lowest validation loss (``extra.weights``: "raw" or "ema").
 * Multi-process with ``torchrun`` (DDP; gloo on CPU, nccl on GPU); mixed precision
   on GPU when ``train.amp``.
 """
@@ -123,11 +130,33 @@ def _float(x) -> float:
 
 
 def _without_budget(cfg: Config) -> dict:
-    """The config less train.max_steps: a resumed run may be given a longer (or shorter)
-    budget, since the learning rate is constant and nothing else depends on it."""
+    """The config less train.max_steps when the learning rate is constant: such a resumed run
+    may be given a longer (or shorter) budget, since nothing else depends on it. A decaying
+    schedule is planned over the budget, so there the budget must stay."""
     d = cfg.to_dict()
-    d["train"] = {k: v for k, v in d["train"].items() if k != "max_steps"}
+    if cfg.train.lr_schedule == "constant":
+        d["train"] = {k: v for k, v in d["train"].items() if k != "max_steps"}
     return d
+
+
+def lr_factor(step: int, total: int, schedule: str = "constant", warmup: int = 0, final: float = 0.0) -> float:
+    """The learning rate of step ``step`` (0-based: the step about to be taken) as a fraction of ``train.lr``.
+
+    Warm-up: ``(step + 1) / warmup`` for the first ``warmup`` steps; then ``schedule``
+    "constant" (1), "cosine" (``final + (1 - final) (1 + cos(pi p)) / 2``) or "linear"
+    (``1 - (1 - final) p``), with ``p`` going from 0 after the warm-up to 1 at the last
+    step ``total - 1``.
+    """
+    if warmup > 0 and step < warmup:
+        return (step + 1) / warmup
+    if schedule == "constant":
+        return 1.0
+    p = min(1.0, max(0.0, (step - warmup) / max(1, total - 1 - warmup)))
+    if schedule == "cosine":
+        return final + (1.0 - final) * 0.5 * (1.0 + math.cos(math.pi * p))
+    if schedule == "linear":
+        return 1.0 - (1.0 - final) * p
+    raise DdfhoError(f"train.lr_schedule must be constant, cosine or linear, got {schedule!r}")
 
 
 # ----------------------------------------------------------------------------- the run
@@ -192,6 +221,11 @@ class Trainer:
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp)
         self.step, self.epoch = 0, 0
         self.best = math.inf
+        self.ema = None
+        if cfg.train.ema_decay:
+            from ddfho.model.ema import WeightAverage
+
+            self.ema = WeightAverage(self.model, cfg.train.ema_decay)
         if self.resume_data is not None:
             load_weights(self.model, self.resume_data, last)
             self.optimizer.load_state_dict(self.resume_data["optimizer"])
@@ -199,6 +233,8 @@ class Trainer:
                 self.scaler.load_state_dict(self.resume_data["scaler"])
             self.step, self.epoch = self.resume_data["step"], self.resume_data["epoch"]
             self.best = self.resume_data["extra"].get("best", math.inf)
+            if self.ema is not None:
+                self.ema.load_state_dict(self.resume_data["extra"]["ema"])
             set_rng_state(self.resume_data["rng"])
         if self.dist.world > 1:
             from torch.nn.parallel import DistributedDataParallel
@@ -234,11 +270,23 @@ class Trainer:
                 w.writeheader()
             w.writerow({k: row.get(k, "") for k in CSV_FIELDS})
 
-    def _save(self, name: str) -> None:
-        if self.dist.main:
+    def _save(self, name: str, weights: str = "raw") -> None:
+        """Write a checkpoint; ``weights`` "ema" stores the weight average as its model."""
+        if not self.dist.main:
+            return
+        extra = {"best": self.best, "weights": weights}
+        if self.ema is not None:
+            extra["ema"] = self.ema.state_dict()
+
+        def write():
             save_checkpoint(self.ckpt_dir / name, model=self.model, cfg=self.cfg, step=self.step, epoch=self.epoch,
-                            optimizer=self.optimizer, scaler=self.scaler if self.amp else None,
-                            extra={"best": self.best})
+                            optimizer=self.optimizer, scaler=self.scaler if self.amp else None, extra=extra)
+
+        if weights == "ema":
+            with self.ema.applied(self.model):
+                write()
+        else:
+            write()
 
     # ------------------------------------------------------------------ loops
     def _loader(self, dataset, sampler) -> DataLoader:
@@ -303,6 +351,10 @@ class Trainer:
                 batch = to_device(batch, self.device)
                 with torch.autocast(self.device.type, enabled=self.amp):
                     loss, parts = compute_loss(self.model, batch, cfg)
+                factor = lr_factor(self.step, self.total_steps, cfg.train.lr_schedule, cfg.train.warmup_steps,
+                                   cfg.train.lr_final)
+                for group in self.optimizer.param_groups:
+                    group["lr"] = cfg.train.lr * factor
                 self.optimizer.zero_grad(set_to_none=True)
                 self.scaler.scale(loss).backward()
                 if cfg.train.grad_clip:
@@ -310,6 +362,8 @@ class Trainer:
                     torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.train.grad_clip)
                 self.scaler.step(self.optimizer)
                 self.scaler.update()
+                if self.ema is not None:
+                    self.ema.update(self.model)
                 self.step += 1
                 if not torch.isfinite(loss):
                     raise DdfhoError(f"the loss became {float(loss)} at step {self.step}; lower train.lr or check "
@@ -325,9 +379,17 @@ class Trainer:
                     if val is not None:
                         self._log({"step": self.step, "epoch": self.epoch, "split": "val", **val,
                                    "seconds": time.perf_counter() - start})
-                        if val["loss"] < self.best:
-                            self.best = val["loss"]
-                            self._save("best.pt")
+                        scores = [("raw", val["loss"])]
+                        if self.ema is not None:
+                            with self.ema.applied(self.model):
+                                val_ema = self.validate()
+                            self._log({"step": self.step, "epoch": self.epoch, "split": "val_ema", **val_ema,
+                                       "seconds": time.perf_counter() - start})
+                            scores.append(("ema", val_ema["loss"]))
+                        weights, loss_ = min(scores, key=lambda x: x[1])
+                        if loss_ < self.best:
+                            self.best = loss_
+                            self._save("best.pt", weights)
                 if self.step % cfg.train.checkpoint_every == 0:
                     self._save("last.pt")
                 if self.step >= self.total_steps:
