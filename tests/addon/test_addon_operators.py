@@ -195,6 +195,21 @@ def test_later_reconstructions_use_the_warm_worker(posed_scene, tmp_path):
     addon_utils.enable(ADDON, default_set=True)  # for the fixture's disable
 
 
+def test_start_worker_at_once_preference(addon):
+    """With the preference, enabling the add-on starts the worker (the timer it registers
+    runs the start; background mode has no event loop, so it is called here)."""
+    from ddfho_addon import preferences, worker_launch
+
+    addon.start_at_once = False
+    preferences._start_worker_at_once()
+    assert worker_launch.POOL.worker is None
+    addon.start_at_once = True
+    preferences._start_worker_at_once()
+    worker = worker_launch.POOL.worker
+    assert worker is not None and worker.alive and worker.python == sys.executable
+    assert worker.idle_timeout_s == addon.idle_timeout_s
+
+
 def test_cancel_button_stops_the_worker_and_changes_nothing(posed_scene):
     from ddfho_addon.operators_reconstruct import finish_job, prepare_job, update_status
 

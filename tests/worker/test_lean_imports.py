@@ -13,7 +13,8 @@ import torch
 #: Modules the CLI's reconstruct and the worker must not import.
 DENIED = ("torch._dynamo", "torch._inductor", "torchvision", "bpy", "ddfho.train", "ddfho.evaluate",
           "ddfho.synth", "ddfho.render", "ddfho.grasp", "ddfho.data.factory", "ddfho.data.synthetic",
-          "ddfho.data.obman", "ddfho.data.ho3d", "ddfho.data.mow", "matplotlib")
+          "ddfho.data.obman", "ddfho.data.ho3d", "ddfho.data.mow", "matplotlib",
+          "torch.fx.experimental.symbolic_shapes")  # torch.broadcast_shapes imports it (about 0.5 s)
 
 _PROBE = """
 import json, sys, threading

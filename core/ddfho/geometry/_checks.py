@@ -45,10 +45,15 @@ def check_finite(t: torch.Tensor, name: str) -> None:
 
 
 def broadcast_batch(name_a: str, shape_a, name_b: str, shape_b) -> torch.Size:
-    """``torch.broadcast_shapes`` with a :class:`DdfhoError` naming both inputs."""
+    """``torch.broadcast_shapes`` with a :class:`DdfhoError` naming both inputs.
+
+    Computed with numpy's rules (the same): ``torch.broadcast_shapes`` imports
+    ``torch.fx.experimental.symbolic_shapes`` on first use, about 0.5 s of every start."""
+    import numpy as np
+
     try:
-        return torch.broadcast_shapes(tuple(shape_a), tuple(shape_b))
-    except RuntimeError:
+        return torch.Size(np.broadcast_shapes(tuple(shape_a), tuple(shape_b)))
+    except ValueError:
         raise DdfhoError(
             f"leading dims of {name_a} {tuple(shape_a)} and {name_b} {tuple(shape_b)} do not broadcast; "
             "give them matching batch dims (or size-1 dims)"

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import torch
 
 from ddfho.errors import DdfhoError
-from ddfho.geometry._checks import as_tensor, check_finite, check_last
+from ddfho.geometry._checks import as_tensor, broadcast_batch, check_finite, check_last
 
 
 def intrinsics(fx, fy, cx, cy) -> torch.Tensor:
@@ -115,7 +115,7 @@ def make_transform(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     """4x4 rigid transform ``[[R, t], [0, 0, 0, 1]]`` from R (..., 3, 3) and t (..., 3)."""
     check_last(R, "R", 3, 3)
     check_last(t, "t", 3)
-    batch = torch.broadcast_shapes(R.shape[:-2], t.shape[:-1])
+    batch = broadcast_batch("R", R.shape[:-2], "t", t.shape[:-1])
     top = torch.cat((R.expand(batch + (3, 3)), t.expand(batch + (3,))[..., None]), -1)
     bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=top.dtype, device=top.device)
     bottom = bottom.expand(batch + (1, 4))
