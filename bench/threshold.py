@@ -21,13 +21,14 @@ from pathlib import Path
 def main() -> None:
     from ddfho.calibration import DEFAULT_THRESHOLD, calibrate
     from ddfho.io_utils import atomic_path
+    from ddfho.quality import QUALITIES
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--checkpoint", required=True)
     ap.add_argument("--data", required=True)
     ap.add_argument("--split", default="test")
     ap.add_argument("--limit", type=int)
-    ap.add_argument("--quality", default="draft", choices=("draft", "normal", "high"))
+    ap.add_argument("--quality", default="draft", choices=QUALITIES)
     ap.add_argument("--work", required=True, help="folder for resumable rows and the result (result.json)")
     ap.add_argument("--show", default="", help="comma-separated thresholds to break down per category")
     args = ap.parse_args()

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from ddfho.errors import DdfhoError
+from ddfho.quality import QUALITIES
 
 #: Thresholds tried (visibility probabilities).
 CANDIDATES = (0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.88, 0.9, 0.92, 0.94, 0.95, 0.96, 0.97, 0.98, 0.99)
@@ -37,7 +38,7 @@ CANDIDATES = (0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.88, 0.9, 0.92, 0.94, 0.95, 0.96,
 DEFAULT_THRESHOLD = 0.8
 #: "Near the surface" for the false-to-true hit ratio: 1 cm, normalised units.
 NEAR = 0.05
-LEVELS = ("draft", "normal", "high")
+LEVELS = QUALITIES  # the quality presets, fastest first
 
 
 def ray_surface_distance(origins: np.ndarray, dirs: np.ndarray, mesh_n, limit: float = NEAR,

@@ -358,7 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--checkpoint", required=True)
     cal.add_argument("--data", required=True, metavar="DIR")
     cal.add_argument("--split", default="val", choices=("train", "val", "test"))
-    cal.add_argument("--quality", action="append", choices=("draft", "normal", "high"),
+    cal.add_argument("--quality", action="append", choices=QUALITIES,
                      help="quality level to calibrate (repeatable; default draft; others use the nearest one's)")
     cal.add_argument("--limit", type=int, help="only the first N samples of the split")
     cal.add_argument("-o", "--output", help="write the calibrated checkpoint here (default: in place)")
