@@ -1,120 +1,43 @@
-"""From one hand-object observation (a :class:`Record`) to the batch-contract dict.
+"""From one hand-object observation (a :class:`~ddfho.data.record.Record`) to the batch-contract dict.
 
-Every reader (synthetic, ObMan, HO3D, MOW) turns a sample into a :class:`Record`:
-image, intrinsics, hand side and MANO-convention pose **in the OpenCV camera frame**,
-the object mesh (its own frame) with its object->camera transform, and the category.
-:class:`ItemBuilder` makes the dict of :mod:`ddfho.data.batch` from it the same way
-for all of them:
+:class:`ItemBuilder` makes the dict of :mod:`ddfho.data.batch` from a record the same
+way for every reader:
 
-1. left hands are mirrored (image, mask, K, pose and object; ``ddfho.hand.mirror``);
+1. left hands are mirrored (image, mask, K, pose and object;
+   :func:`ddfho.data.record.mirror_record`, ``ddfho.hand.mirror``);
 2. the hand is posed with zero global rotation/translation: hand-frame joints and
    joint transforms, the normalised frame ``x_n = (x_h - c) / 0.2`` and
    ``norm_to_cam = hand_to_camera @ normalised_to_hand``;
-3. the crop (``ddfho.data.crop``) around the projected hand keypoints and the object
-   (mask, else projected mesh), jittered when training, colour jitter when training;
-4. ground-truth rays: given (synthetic format) or cast on the object in the
-   normalised frame (``ddfho.ddf.generate_ground_truth``) and cached on disk; mirrored
-   pairs for objects with a reflective symmetry;
-5. optional SDF points (near-surface and uniform in the unit ball), cached on disk.
+3. the crop (``ddfho.data.crop``) around the projected hand keypoints only (never the
+   object, so training, evaluation and a user's photo are cropped alike), jittered
+   when training, colour jitter when training;
+4. ground-truth rays: given (synthetic format) or cast and cached
+   (:class:`ddfho.data.gt_cache.GroundTruthCache`); a subset per step
+   (``data.ray_mix``); mirrored pairs for objects with a reflective symmetry;
+5. optional SDF points (the SDF baseline), cached the same way.
+
+:class:`HandObjectDataset` is the base of the readers' datasets; :func:`collate` stacks items.
 """
 
 from __future__ import annotations
 
-import logging
-import zlib
-from dataclasses import dataclass, field, replace
-from pathlib import Path
-from typing import Callable
+from dataclasses import replace
 
 import numpy as np
 import torch
-import trimesh
 
 from ddfho.data import batch as B
 from ddfho.data.crop import crop_image, crop_intrinsics, points_box, square_box, to_crop_pixels
+from ddfho.data.gt_cache import CACHE_VERSION, GroundTruthCache  # noqa: F401 - CACHE_VERSION re-exported
+from ddfho.data.record import (  # noqa: F401 - re-exported: the readers import them from here
+    LAYOUTS_HELP,
+    SUPPORTED_LAYOUTS,
+    Record,
+    mirror_record,
+    similarity_inverse,
+)
 from ddfho.data.transforms import color_jitter
 from ddfho.errors import DdfhoError
-from ddfho.io_utils import atomic_path
-
-log = logging.getLogger(__name__)
-
-#: Layouts :func:`ddfho.data.factory.build_dataset` understands (docs/datasets.md).
-SUPPORTED_LAYOUTS = (
-    "synthetic (ddfho synth: dataset.json, splits/, samples/, objects/)",
-    "obman ({train,val,test}/{rgb,segm,meta})",
-    "ho3d (HO3D_v2: {train,evaluation}/<seq>/{rgb,meta}, train.txt, evaluation.txt)",
-    "mow (images/, models/, poses.json)",
-)
-LAYOUTS_HELP = "supported layouts: " + "; ".join(SUPPORTED_LAYOUTS) + " (see docs/datasets.md)"
-
-_M = np.diag([-1.0, 1.0, 1.0, 1.0])  # x-reflection (left hands), 4x4
-CACHE_VERSION = 1
-
-
-@dataclass
-class Record:
-    """One observation, camera frame = OpenCV, metres.
-
-    image (H, W, 3) uint8; K (3, 3); side "right"/"left"; global_orient (3), pose (45),
-    transl (3) and betas (S or None): MANO-convention pose in the camera frame;
-    mesh: the object mesh in its own frame (a trimesh or a zero-argument loader);
-    object_to_camera (4, 4): object frame -> camera (rigid or a similarity);
-    category: index into ``ddfho.shapes.CATEGORIES`` (-1 unknown); object_mask (H, W)
-    bool or None; rays: ground-truth rays in the normalised frame in the synthetic
-    format's ``rays.npz`` keys, or None (then cast and cached); cache_dir/cache_key:
-    where derived files (rays, SDF points) of this sample are cached (None: never).
-    """
-
-    index: int
-    image: np.ndarray
-    K: np.ndarray
-    side: str
-    global_orient: np.ndarray
-    pose: np.ndarray
-    transl: np.ndarray
-    mesh: trimesh.Trimesh | Callable[[], trimesh.Trimesh]
-    object_to_camera: np.ndarray
-    betas: np.ndarray | None = None
-    category: int = -1
-    object_mask: np.ndarray | None = None
-    rays: dict | None = None
-    cache_dir: Path | None = None
-    cache_key: str | None = None
-    info: dict = field(default_factory=dict)
-
-    def load_mesh(self) -> trimesh.Trimesh:
-        m = self.mesh() if callable(self.mesh) else self.mesh
-        return m
-
-
-def mirror_record(rec: Record) -> Record:
-    """The right-hand mirror image of a left-hand record (docs/conventions.md, Left hands)."""
-    from ddfho.hand.mirror import left_to_right_pose, mirror_faces, mirror_image, mirror_intrinsics
-
-    W = rec.image.shape[1]
-    go, pose, transl = left_to_right_pose(np.asarray(rec.global_orient, dtype=np.float64),
-                                          np.asarray(rec.pose, dtype=np.float64),
-                                          np.asarray(rec.transl, dtype=np.float64))
-    mesh = rec.mesh
-
-    def mirrored_mesh():
-        m = mesh() if callable(mesh) else mesh
-        return trimesh.Trimesh(m.vertices * np.array([-1.0, 1.0, 1.0]), mirror_faces(np.asarray(m.faces)),
-                               process=False)
-
-    mask = None if rec.object_mask is None else mirror_image(rec.object_mask)
-    return replace(rec, image=mirror_image(rec.image), K=mirror_intrinsics(rec.K, W), side="right",
-                   global_orient=go, pose=pose, transl=transl, mesh=mirrored_mesh,
-                   object_to_camera=_M @ np.asarray(rec.object_to_camera, dtype=np.float64) @ _M,
-                   object_mask=mask, info={**rec.info, "mirrored": True})
-
-
-def similarity_inverse(T: np.ndarray) -> np.ndarray:
-    return np.linalg.inv(np.asarray(T, dtype=np.float64))
-
-
-def _seed_of(key: str) -> int:
-    return zlib.crc32(key.encode())
 
 
 def _subset(n_have: int, n_want: int, rng: np.random.Generator | None) -> np.ndarray:
@@ -125,31 +48,6 @@ def _subset(n_have: int, n_want: int, rng: np.random.Generator | None) -> np.nda
     if rng is not None:
         return rng.choice(n_have, size=n_want, replace=n_have < n_want)
     return np.arange(n_want) % n_have
-
-
-def _load_cache(path: Path, check: dict) -> dict | None:
-    if path is None or not path.is_file():
-        return None
-    try:
-        with np.load(path) as z:
-            data = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError):
-        return None
-    for k, v in check.items():
-        if k not in data or data[k].shape != np.shape(v) or not np.allclose(data[k], v, atol=1e-6):
-            return None
-    return data
-
-
-def _save_cache(path: Path | None, data: dict) -> None:
-    if path is None:
-        return
-    try:
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, **data)
-    except OSError as exc:  # read-only dataset folder: work without the cache
-        log.warning("cannot write cache file %s (%s); recomputing it every time", path, exc)
 
 
 class ItemBuilder:
@@ -170,10 +68,8 @@ class ItemBuilder:
         self.cfg = cfg
         self._hand = hand
         self.sdf = bool(sdf)
-        self.gt_rays = int(gt_rays)
-        self.gt_pairs = int(gt_pairs)
         P = int(cfg.model.sdf_points_per_object)
-        self.sdf_pool = int(sdf_pool) if sdf_pool is not None else 2 * P
+        self.cache = GroundTruthCache(gt_rays, gt_pairs, int(sdf_pool) if sdf_pool is not None else 2 * P)
 
     @property
     def hand(self):
@@ -204,68 +100,13 @@ class ItemBuilder:
         return {"joints_h": ext, "transforms_h": T, "hand_to_camera": h2c, "hand_to_normalised": h2n}
 
     # ------------------------------------------------------------------ rays / sdf
-    def _object_normalised(self, rec: Record, obj_to_n: np.ndarray) -> trimesh.Trimesh:
-        m = rec.load_mesh()
-        v = np.asarray(m.vertices, dtype=np.float64) @ obj_to_n[:3, :3].T + obj_to_n[:3, 3]
-        f = np.asarray(m.faces)
-        if np.linalg.det(obj_to_n[:3, :3]) < 0:
-            f = f[:, [0, 2, 1]]
-        return trimesh.Trimesh(v, f, process=False)
-
-    def _cache_path(self, rec: Record, kind: str) -> Path | None:
-        if rec.cache_dir is None or rec.cache_key is None:
-            return None
-        return Path(rec.cache_dir) / kind / f"{rec.cache_key}.npz"
-
     def gt_rays_for(self, rec: Record, obj_to_n: np.ndarray) -> dict:
         """Ground-truth rays (synthetic ``rays.npz`` keys): given, cached, or cast now."""
-        if rec.rays is not None:
-            return rec.rays
-        from ddfho.ddf.ground_truth import ground_truth_arrays
-        from ddfho.shapes import find_symmetry
-
-        path = self._cache_path(rec, "rays")
-        check = {"version": np.array(CACHE_VERSION), "object_to_normalised": obj_to_n,
-                 "n": np.array(self.gt_rays)}
-        data = _load_cache(path, check)
-        if data is not None:
-            return data
-        mesh_n = self._object_normalised(rec, obj_to_n)
-        rng = np.random.default_rng([_seed_of(rec.cache_key or str(rec.index)), 1])
-        sym = find_symmetry(mesh_n.vertices, mesh_n.faces, rng=0)
-        plane = (sym.normal, sym.offset) if sym.symmetric else None
-        data = {**check, **ground_truth_arrays(mesh_n, rng, self.gt_rays, plane, self.gt_pairs)}
-        _save_cache(path, data)
-        return data
+        return self.cache.rays(rec, obj_to_n)
 
     def sdf_points_for(self, rec: Record, obj_to_n: np.ndarray) -> dict:
         """SDF query points (pool, 3) and GT (pool,) in the normalised frame, cached."""
-        from ddfho.ddf.sampling import surface_points, uniform_ball
-        from ddfho.geometry.frames import NORMALISED_SCALE
-        from ddfho.grasp.sdf import ObjectSDF
-
-        path = self._cache_path(rec, "sdf")
-        check = {"version": np.array(CACHE_VERSION), "object_to_normalised": obj_to_n,
-                 "n": np.array(self.sdf_pool)}
-        data = _load_cache(path, check)
-        if data is not None:
-            return data
-        mesh_n = self._object_normalised(rec, obj_to_n)
-        rng = np.random.default_rng([_seed_of(rec.cache_key or str(rec.index)), 2])
-        n = self.sdf_pool
-        n_coarse, n_fine = int(0.4 * n), int(0.4 * n)
-        n_uni = n - n_coarse - n_fine
-        surf, _ = surface_points(mesh_n, rng, n_coarse + n_fine)
-        s = NORMALISED_SCALE
-        sigma = np.concatenate([np.full(n_coarse, 0.01 / s), np.full(n_fine, 0.002 / s)])[:, None]
-        pts = np.concatenate([surf + rng.standard_normal(surf.shape) * sigma, uniform_ball(rng, n_uni, 1.0)])
-        pts = pts[rng.permutation(len(pts))]
-        mesh_m = trimesh.Trimesh(mesh_n.vertices * s, mesh_n.faces, process=False)  # metres (shifted frame)
-        field_ = ObjectSDF(mesh_m, max_cells=4, surface_samples=60000, seed=0)
-        sdf = field_.exact(pts * s, truncate=10.0) / s
-        data = {**check, "points": pts.astype(np.float32), "sdf": sdf.astype(np.float32)}
-        _save_cache(path, data)
-        return data
+        return self.cache.sdf_points(rec, obj_to_n)
 
     # ------------------------------------------------------------------ the item
     def inputs(self, rec: Record, rng: np.random.Generator | None = None, train: bool = False) -> tuple[dict, dict]:
