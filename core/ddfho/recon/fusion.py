@@ -19,7 +19,7 @@ Fusion (:func:`fuse_views`), on a voxel grid (voxel ``h``) over a box:
 - A voxel whose footprint and its neighbouring rays all have ``p`` below the hit
   threshold lies on rays that miss: **free** (value +1).  Where ``p`` is above it
   its signed height ``s = z - Z`` says: in front of the surface (``s > 0``: value
-  ``min(s / T, 1)``), near behind it (``-T_b < s <= 0``: value ``s / T``), or
+  ``min(s / T, 1)``), near behind it (``-T_b < s <= 0``: value ``s / T_b``), or
   **occluded** (``s <= -T_b``): the view says nothing about it, nor about a voxel next
   to a silhouette (a ray beside a hit may miss a part thinner than the rays' spacing).
 - Views vote with weight ``w`` = the cosine between the view direction and the depth
@@ -216,7 +216,10 @@ def _votes_body(torch, grids, maps, x, h, threshold, front, back, min_weight, fr
     weight = (pc / pz).clamp(min_weight, 1.0) * band
     free = free.float() * free_weight
     total = (free + weight).sum(0)
-    num = (free + weight * (s / T)).sum(0)
+    # in front up to +1 at T, behind down to -1 at T_b: a view's "inside" counts as much
+    # as another's "outside" (measured on val: CD 7.8 -> 6.8 against s / T both sides)
+    value = torch.where(s > 0, s / T, s / Tb)
+    num = (free + weight * value).sum(0)
     field = num / total.clamp_min(1e-12)
     field[total <= 0] = -1.0  # no view sees it: inside
     field = field.numpy()
