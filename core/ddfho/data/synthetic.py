@@ -59,11 +59,15 @@ class SyntheticDataset(HandObjectDataset):
             ``mano:<file>`` dataset needs ``ddfho.hand.load_hand(file)``).
         seed: seed of the training draws.
         sdf: also return SDF points (cached in ``DIR/cache/sdf/<id>.npz``).
+        compact_rays: read each sample's ``rays.npz`` through its uncompressed float16 copy
+            ``DIR/cache/rays16/<id>.npz`` (:func:`ddfho.ddf.storage.compact_rays_of`, written on
+            first use); False: the full-precision file, decompressed on every read.
     """
 
     def __init__(self, root, split: str, cfg, train: bool, hand=None, seed: int = 0, sdf: bool = False,
-                 **builder_kwargs):
+                 compact_rays: bool = True, **builder_kwargs):
         super().__init__(cfg, train, hand=hand, seed=seed, sdf=sdf, **builder_kwargs)
+        self.compact_rays = bool(compact_rays)
         self.root = Path(root)
         check_synthetic_layout(self.root)
         self.split = split
@@ -74,7 +78,14 @@ class SyntheticDataset(HandObjectDataset):
 
     def record(self, i: int) -> Record:
         sid = self.ids[i]
-        s = read_sample(self.root, sid)
+        s = read_sample(self.root, sid, rays=not self.compact_rays)
+        rays = s.rays
+        if self.compact_rays:
+            from ddfho.ddf.storage import compact_rays_of
+
+            name = sample_name(sid)
+            rays = compact_rays_of(self.root / "samples" / name / "rays.npz",
+                                   self.root / "cache" / "rays16" / f"{name}.npz")
         meta = s.meta
         try:
             h, o, cam = meta["hand"], meta["object"], meta["camera"]
@@ -92,7 +103,7 @@ class SyntheticDataset(HandObjectDataset):
                 object_to_camera=np.asarray(o["object_to_camera"], dtype=np.float64),
                 category=category_index(o.get("category")),
                 object_mask=s.segm == SEGM_LABELS["object"],
-                rays=s.rays, cache_dir=self.root / "cache", cache_key=sample_name(sid),
+                rays=rays, cache_dir=self.root / "cache", cache_key=sample_name(sid),
                 info={"meta": meta, "segm": s.segm},
             )
         except KeyError as exc:

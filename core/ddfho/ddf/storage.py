@@ -8,6 +8,10 @@ Keys (format version 1):
 float32 (normalised units, 0 for misses). Everything is in the hand's normalised
 frame. Loading never unpickles; a file of another version, with keys missing or
 with inconsistent shapes raises :class:`~ddfho.errors.DdfhoError`.
+
+:func:`compact_rays_of` serves training: a synthetic sample's ``rays.npz`` through an
+uncompressed float16 copy (``DIR/cache/rays16/<id>.npz``), so a step does not
+decompress 1.4 MB per sample.
 """
 
 from __future__ import annotations
@@ -83,3 +87,66 @@ def load_rayset(path: str | os.PathLike) -> RaySet:
         return RaySet(data["origins"], data["dirs"], data["kind"], hit, dist, float(data["domain_radius"]))
     except DdfhoError as exc:
         raise DdfhoError(f"{path}: {exc}; regenerate it") from None
+
+
+# ----------------------------------------------------------------------------- compact training copies
+#: Version of the compact copies written by :func:`compact_rays_of`.
+COMPACT_VERSION = 1
+
+
+def _source_stamp(path: Path) -> np.ndarray:
+    st = path.stat()
+    return np.array([st.st_size, st.st_mtime_ns], dtype=np.int64)
+
+
+def _compact(arrays: dict) -> dict:
+    """Floating arrays as float16 (origins, directions and distances are normalised units, |x| < 4:
+    at most 2e-3 off, 0.4 mm); the rest unchanged."""
+    return {k: (v.astype(np.float16) if np.issubdtype(v.dtype, np.floating) else v) for k, v in arrays.items()}
+
+
+def _expand(arrays: dict) -> dict:
+    """A compact copy read back: float32, directions renormalised to unit length."""
+    out = {}
+    for k, v in arrays.items():
+        if v.dtype == np.float16:
+            v = v.astype(np.float32)
+            if k.endswith("dirs"):
+                v = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+        out[k] = v
+    return out
+
+
+def compact_rays_of(source: str | os.PathLike, copy: str | os.PathLike | None) -> dict:
+    """The arrays of a sample's ``rays.npz`` as training reads them, through a compact copy.
+
+    The copy (an uncompressed ``.npz`` of float16 arrays, about 60 % of the compressed
+    file's size) is read without decompression; it records the size and modification
+    time of ``source`` and is rewritten (atomically) when they change, e.g. after
+    ``ddfho rays`` added kinds. The values returned are always those of the copy
+    (float16, widened to float32, unit directions), whether it was just written or read,
+    so a run sees the same rays with or without the copies. ``copy`` None, or a folder
+    that cannot be written: the same values, from ``source`` each time.
+    """
+    source = Path(source)
+    stamp = _source_stamp(source)
+    if copy is not None and Path(copy).is_file():
+        try:
+            with np.load(copy, allow_pickle=False) as z:
+                if int(z["compact_version"]) == COMPACT_VERSION and np.array_equal(z["source_stamp"], stamp):
+                    return _expand({k: z[k] for k in z.files if k not in ("compact_version", "source_stamp")})
+        except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError):
+            pass  # damaged or foreign: rewrite it below
+    try:
+        with np.load(source, allow_pickle=False) as z:
+            arrays = _compact({k: z[k] for k in z.files})
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise DdfhoError(f"{source} is not a readable ray file (.npz): {exc}; re-render that sample") from None
+    if copy is not None:
+        try:
+            with atomic_path(Path(copy)) as tmp:
+                with open(tmp, "wb") as fh:
+                    np.savez(fh, compact_version=np.array(COMPACT_VERSION), source_stamp=stamp, **arrays)
+        except OSError:
+            pass  # a read-only dataset: read the source every time
+    return _expand(arrays)
