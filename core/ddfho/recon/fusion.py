@@ -293,7 +293,7 @@ def _with_neighbours(points: np.ndarray, radius: float, k: int) -> np.ndarray:
 
 
 def mesh_from_views(grids: ViewGrids, vis, dist, resolution: int = 96, threshold: float = 0.5,
-                    smooth_sigma: float = 0.5, hand=None, max_faces: int | None = None,
+                    smooth_sigma: float = 0.75, hand=None, max_faces: int | None = None,
                     min_component_fraction: float = 0.1, **fusion):
     """Closed, outward-wound mesh of the DDF asked on ``grids`` (normalised frame).
 
