@@ -42,7 +42,7 @@ def tiny_checkpoint(tmp_path_factory):
 def test_reconstruction_reads_the_threshold_from_the_checkpoint(tiny_checkpoint, tmp_path, capsys):
     model, cfg = load_model(tiny_checkpoint)
     assert model.visibility_thresholds == {}
-    assert Reconstructor(model, cfg, quality="draft").threshold == DEFAULT_THRESHOLD  # none stored
+    assert Reconstructor(model, cfg, quality="draft").points_threshold == DEFAULT_THRESHOLD  # none stored
     main(["model", "info", str(tiny_checkpoint)])
     assert "visibility threshold: 0.8 (the default; not calibrated" in capsys.readouterr().out
 
@@ -61,10 +61,22 @@ def test_reconstruction_reads_the_threshold_from_the_checkpoint(tiny_checkpoint,
 
     model, cfg = load_model(shipped)
     assert model.visibility_thresholds == {"draft": 0.93, "normal": 0.9}
-    assert Reconstructor(model, cfg, quality="draft").threshold == 0.93
-    assert Reconstructor(model, cfg, quality="normal").threshold == 0.9
-    assert Reconstructor(model, cfg, quality="high").threshold == 0.9  # the nearest level calibrated
-    assert Reconstructor(model, cfg, quality="draft", threshold=0.6).threshold == 0.6  # an explicit one wins
+    rec = Reconstructor(model, cfg, quality="draft")
+    assert rec.points_threshold == 0.93  # the point cloud's; the coarse pass and the mesh keep 0.8
+    assert rec.threshold == DEFAULT_THRESHOLD
+    assert Reconstructor(model, cfg, quality="normal").points_threshold == 0.9
+    assert Reconstructor(model, cfg, quality="high").points_threshold == 0.9  # the nearest level calibrated
+    explicit = Reconstructor(model, cfg, quality="draft", threshold=0.6)  # an explicit one wins, for both
+    assert explicit.points_threshold == explicit.threshold == 0.6
+    # the point cloud keeps the hits above the calibrated threshold
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(0)
+    o = rng.normal(0, 0.01, (400, 3))
+    grids = SimpleNamespace(origins=o, directions=np.tile([0.0, 0.0, 1.0], (400, 1)))
+    vis = np.where(np.arange(400) < 300, 0.95, 0.9)
+    assert len(rec._points(grids, vis, np.zeros(400))) == 300
+    assert len(explicit._points(grids, vis, np.zeros(400))) == 400
     main(["model", "info", str(shipped)])
     out = capsys.readouterr().out
     assert "visibility threshold: draft 0.93, normal 0.9 (calibrated on the val split of somewhere, 7 samples" in out
@@ -131,6 +143,6 @@ def test_calibrate_command_end_to_end(tiny_checkpoint, tmp_path):
     record = read_checkpoint(out)["extra"]["calibration"]
     assert set(record["visibility_threshold"]) == {"draft"} and record["samples"] == 1
     model, cfg = load_model(out)
-    assert Reconstructor(model, cfg, quality="draft").threshold == record["visibility_threshold"]["draft"]
+    assert Reconstructor(model, cfg, quality="draft").points_threshold == record["visibility_threshold"]["draft"]
     again = calibrate(tiny_checkpoint, root, split="train", work=tmp_path / "work", progress=False)  # resumed rows
     assert again["tables"] == record["tables"]

@@ -88,9 +88,10 @@ class Reconstructor:
         cfg: its config.
         quality: "draft", "normal" or "high" (see :data:`QUALITY`).
         chunk: rays (or points) per forward pass.
-        threshold: visibility probability above which a ray counts as a hit; None: the
-            model's calibrated one for ``quality`` (``model.visibility_thresholds``, from
-            its checkpoint; :mod:`ddfho.calibration`), else 0.8.
+        threshold: visibility probability above which a ray counts as a hit; None: 0.8
+            for the coarse pass and the mesh, and for the point cloud the model's
+            calibrated one for ``quality`` (``model.visibility_thresholds``, from its
+            checkpoint; :mod:`ddfho.calibration`, which scores the points only), else 0.8.
         outlier_radius, min_neighbours: points with fewer neighbours within the radius
             (normalised units) are dropped from the point cloud.
         meshing: "fusion" (depth fusion of the query views) or "closing" (the earlier
@@ -113,11 +114,11 @@ class Reconstructor:
         self.views, self.grid, self.resolution = table[quality]
         self.max_faces = MAX_FACES[quality]
         self.chunk = chunk
-        if threshold is None:  # the model's calibrated threshold (from its checkpoint), else 0.8
-            from ddfho.calibration import threshold_for
+        from ddfho.calibration import DEFAULT_THRESHOLD, threshold_for
 
-            threshold = threshold_for(getattr(model, "visibility_thresholds", {}), quality)
-        self.threshold = float(threshold)
+        self.threshold = float(DEFAULT_THRESHOLD if threshold is None else threshold)
+        self.points_threshold = float(threshold_for(getattr(model, "visibility_thresholds", {}), quality)
+                                      if threshold is None else threshold)
         self.outlier_radius = outlier_radius  # normalised units (0.05 = 1 cm)
         self.min_neighbours = min_neighbours
 
@@ -181,7 +182,7 @@ class Reconstructor:
     def _points(self, grids, vis, dist) -> np.ndarray:
         from ddfho.recon.meshing import remove_outliers
 
-        hit = vis > self.threshold
+        hit = vis > self.points_threshold
         pts = grids.origins[hit] + dist[hit, None] * grids.directions[hit]
         return remove_outliers(pts, self.outlier_radius, self.min_neighbours)
 
