@@ -15,8 +15,9 @@ within 1 cm of its surface, per kept ray that truly hits it (the halo around the
 **Criterion**: the threshold with the highest mean points F@5mm over the samples (ties:
 the lower threshold), per quality level. The result is stored in the checkpoint's
 ``extra["calibration"]`` (:func:`store_calibration`); :func:`ddfho.checkpoint.load_model`
-hands it to the model and :class:`ddfho.recon.reconstruct.Reconstructor` uses it when no
-threshold is given. A level not calibrated uses the nearest calibrated one.
+hands it to the model and :class:`ddfho.recon.reconstruct.Reconstructor` uses it for its
+point cloud when no threshold is given (the coarse pass and the fused mesh keep 0.8: the
+criterion scores the points only). A level not calibrated uses the nearest calibrated one.
 """
 
 from __future__ import annotations
