@@ -67,7 +67,7 @@ def _worker(args) -> None:
         opt.step()
         t4 = time.perf_counter()
         return {"encode": t1 - t0, "queries": t2 - t1 - (t1 - t0), "backward": t3 - t2, "optimiser": t4 - t3,
-                "loss": float(loss)}
+                "loss": float(loss.detach())}
 
     step()
     print(json.dumps({"ready": True, "item_s": item_s, "threads": torch.get_num_threads(), "dropped": dropped,
