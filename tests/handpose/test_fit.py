@@ -32,7 +32,7 @@ def known(hand64):
 def test_recovers_known_pose_from_exact_keypoints(hand64, known):
     _, _, _, kp = known
     # the 3-D points may come with any origin (MediaPipe's are around the hand's centre)
-    fit = fit_hand(_project(kp), K, world=kp - kp.mean(0), side="right", hand=hand64)
+    fit = fit_hand(_project(kp), K, world=kp - kp.mean(0), side="right", hand=hand64, weight_3d=0.3)
     err = np.linalg.norm(fit.keypoints_3d - kp, axis=1)
     assert err.mean() < 0.002, f"mean keypoint error {1e3 * err.mean():.2f} mm"
     assert fit.reprojection_px < 0.5
@@ -48,7 +48,7 @@ def test_mirrored_input_gives_the_left_hand(hand64, known):
     left = mirror_points(kp)
     Kl = mirror_intrinsics(K, 256)
     uv = np.stack([255.0 - _project(kp)[:, 0], _project(kp)[:, 1]], 1)
-    fit = fit_hand(uv, Kl, world=left, side="left", hand=hand64)
+    fit = fit_hand(uv, Kl, world=left, side="left", hand=hand64, weight_3d=0.3)
     assert fit.side == "left"
     assert np.linalg.norm(fit.keypoints_3d - left, axis=1).mean() < 0.002
     g, p, t = left_to_right_pose(fit.global_orient, fit.pose, fit.transl)  # back to the right hand

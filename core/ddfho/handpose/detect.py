@@ -9,7 +9,10 @@ its landmark stage works on a crop centred on the hand at about the right scale.
 3. ``hand box`` (when the user gives a rough box, tried first): square crops around
    the box at a few margins.
 
-Whatever stage finds the hand, a final ``recentre`` pass crops around the found
+A crop-search hand counts only when a crop re-centred on it finds the same landmarks
+again (``_confirm``); the most confident few of each scale are tried.
+
+Whatever other stage finds the hand, a final ``recentre`` pass crops around the found
 landmarks (twice their extent) and keeps that result when it finds the hand again:
 the landmark model is most accurate on such a crop.
 """
@@ -34,6 +37,11 @@ SEARCH_SCALES = (1.0, 0.75, 0.5, 0.35)
 BOX_MARGINS = (1.5, 2.0, 1.2, 2.6)
 #: Smallest hand (landmark box diagonal, pixels) whose pose is worth fitting.
 MIN_HAND_PX = 40.0
+#: Crop-search hands confirmed per scale (most confident first), and how far (share of
+#: the hand's size) the re-centred crop's landmarks may be from them.
+CONFIRM_TRIES = 3
+CONFIRM_TOLERANCE = 0.15
+CONFIRM_CROPS = (2.0, 1.5, 2.6)  # re-centred crop sides, in landmark extents
 #: A photo whose pixel values have less spread than this (0-255 scale) is blank.
 BLANK_STD = 2.0
 
@@ -108,20 +116,21 @@ class HandDetector:
     def __init__(self, landmarker: Landmarker | None = None):
         self.landmarker = landmarker or Landmarker()
 
-    def _run(self, image, box, side, stage) -> tuple[Detection | None, int]:
+    def _run(self, image, box, side, stage, small: bool = False) -> tuple[Detection | None, int]:
+        """The most confident hand (of ``side``) in ``box`` (None: the whole image);
+        hands under MIN_HAND_PX are set aside (in ``self._small``) unless ``small``."""
         crop = image if box is None else _crop(image, box)
         hands = [h if box is None else _in_crop(h, box) for h in self.landmarker.detect(crop)]
         if side is not None:
             hands = [h for h in hands if h.side == side]
-        small = [h for h in hands if _size(h) < MIN_HAND_PX]
-        if small:
-            self._smallest = max([self._smallest, *(_size(h) for h in small)])
-        hands = [h for h in hands if _size(h) >= MIN_HAND_PX]
+        full = (0.0, 0.0, float(image.shape[1]), float(image.shape[0]))
+        as_det = lambda h: Detection(h.keypoints_2d, h.world, h.side, h.score, stage, box or full)  # noqa: E731
+        if not small:
+            self._small += [as_det(h) for h in hands if _size(h) < MIN_HAND_PX]
+            hands = [h for h in hands if _size(h) >= MIN_HAND_PX]
         if not hands:
             return None, 1
-        best = max(hands, key=lambda h: h.score)
-        full = (0.0, 0.0, float(image.shape[1]), float(image.shape[0]))
-        return Detection(best.keypoints_2d, best.world, best.side, best.score, stage, box or full), 1
+        return as_det(max(hands, key=lambda h: h.score)), 1
 
     def detect(self, image: np.ndarray, side: str | None = None, hand_box=None) -> Detection:
         """The most confident hand of ``side`` (None: either) in an (H, W, 3) uint8 photo.
@@ -137,7 +146,7 @@ class HandDetector:
                              "showing the hand")
         tried = 0
         found = None
-        self._smallest = 0.0
+        self._small: list[Detection] = []
         if hand_box is not None:
             x0, y0, x1, y1 = hand_box
             for margin in BOX_MARGINS:
@@ -152,8 +161,9 @@ class HandDetector:
         if found is None:
             found, n = self._search(image, side)
             tried += n
-        if found is None and self._smallest > 0:
-            raise DdfhoError(f"the only hand found is {self._smallest:.0f} px across; at least {MIN_HAND_PX:.0f} px "
+        tiny = self._tiny_hand(image) if found is None else None
+        if tiny is not None:
+            raise DdfhoError(f"the only hand found is {tiny.size_px:.0f} px across; at least {MIN_HAND_PX:.0f} px "
                              "are needed for its pose: use a photo where the hand is larger, or crop it")
         if found is None:
             which = f"{side} hand" if side else "hand"
@@ -161,27 +171,57 @@ class HandDetector:
             raise DdfhoError(f"no {which} found in the photo (tried {tried} crops); check the photo shows the "
                              f"{which}{' (or change --side)' if side else ''}{hint}")
         found.tried = tried
-        return self._recentre(image, found)
+        return found if found.stage == "crop search" else self._recentre(image, found)
 
     def _search(self, image, side) -> tuple[Detection | None, int]:
+        """Windows of each scale, largest first; a scale's hands, most confident first,
+        must be confirmed by a re-centred crop (:meth:`_confirm`): on our renders most
+        unconfirmed crop-search hands were parts of the hand or the object taken for a
+        hand (2-D errors of 40-80 px)."""
         h, w = image.shape[:2]
         tried = 0
         for frac in SEARCH_SCALES:
             side_px = frac * min(h, w)
             if side_px < MIN_HAND_PX:
                 break
-            best = None
+            found = []
             nx = max(1, int(np.ceil((w - side_px) / (side_px / 2))) + 1)
             ny = max(1, int(np.ceil((h - side_px) / (side_px / 2))) + 1)
             for cy in np.linspace(side_px / 2, h - side_px / 2, ny) - 0.5:
                 for cx in np.linspace(side_px / 2, w - side_px / 2, nx) - 0.5:
                     got, n = self._run(image, _square(cx, cy, side_px), side, "crop search")
                     tried += n
-                    if got and (best is None or got.score > best.score):
-                        best = got
-            if best is not None:
-                return best, tried
+                    if got:
+                        found.append(got)
+            for cand in sorted(found, key=lambda d: -d.score)[:CONFIRM_TRIES]:
+                confirmed = self._confirm(image, cand)
+                tried += len(CONFIRM_CROPS)
+                if confirmed is not None:
+                    confirmed.notes.append("confirmed by a re-centred crop")
+                    return confirmed, tried
         return None, tried
+
+    def _tiny_hand(self, image) -> Detection | None:
+        """A confirmed one of the too-small hands set aside (most are not hands)."""
+        for cand in sorted(self._small, key=lambda d: -d.score)[:CONFIRM_TRIES]:
+            if self._confirm(image, cand, small=True) is not None:
+                return cand
+        return None
+
+    def _confirm(self, image, found: Detection, small: bool = False) -> Detection | None:
+        """The landmarks of a crop re-centred on ``found`` when they agree with it (mean
+        distance under :data:`CONFIRM_TOLERANCE` of the hand's size), else None."""
+        lo, hi = found.keypoints_2d.min(0), found.keypoints_2d.max(0)
+        c = (lo + hi) / 2
+        for factor in CONFIRM_CROPS:
+            again, _ = self._run(image, _square(c[0], c[1], factor * float((hi - lo).max())), found.side, found.stage,
+                                 small)
+            if again is None:
+                continue
+            gap = float(np.linalg.norm(again.keypoints_2d - found.keypoints_2d, axis=1).mean())
+            if gap <= CONFIRM_TOLERANCE * found.size_px:
+                return again
+        return None
 
     def _recentre(self, image, found: Detection) -> Detection:
         lo, hi = found.keypoints_2d.min(0), found.keypoints_2d.max(0)

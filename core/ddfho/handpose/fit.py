@@ -37,10 +37,17 @@ PALM = (0, 1, 5, 9, 13, 17)
 HAND_LENGTH = 0.18  # metres, wrist to middle tip: the 3-D residuals' unit
 
 #: Loss weights (unitless residuals).
-W_2D, W_3D, W_PRIOR, W_LIMITS = 1.0, 0.3, 2e-5, 1.0
+W_2D, W_PRIOR, W_LIMITS = 1.0, 2e-5, 1.0
+#: Default weight of the root-relative 3-D term.  0: on our renders MediaPipe's world
+#: landmarks are 30-80 mm off root-relative and any weight made the fit worse (the first
+#: 20 right hands found in data/synth4k: mean root-relative keypoint error 42 mm at 0,
+#: 48 mm at 0.03); they still give the rigid start.  Callers with reliable 3-D points
+#: pass ``weight_3d``.
+W_3D = 0.0
 STARTS = 4  # rigid starts refined side by side
 MIN_DEPTH = 0.05  # metres: a fitted hand nearer the camera than this is a failed fit
 GM_SIGMA = 0.05  # Geman-McClure scale, in hand sizes (about 5 px on a 100 px hand)
+GM_SIGMA_START = 0.5  # its start: the refinement narrows it (graduated non-convexity)
 
 
 @dataclass
@@ -123,7 +130,7 @@ def _project(points: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
 
 
 def fit_hand(keypoints_2d, K, world=None, side: str = "right", confidence=None, hand=None,
-             iterations: int = 150) -> HandFit:
+             iterations: int = 150, weight_3d: float = W_3D) -> HandFit:
     """Fit the hand to detected keypoints.
 
     Args:
@@ -135,6 +142,7 @@ def fit_hand(keypoints_2d, K, world=None, side: str = "right", confidence=None, 
         confidence: (21,) weights in [0, 1] of the 2-D points (default all 1).
         hand: a :class:`ddfho.hand.HandModel` (default: the open hand, float64).
         iterations: Adam steps of the refinement (an L-BFGS polish follows).
+        weight_3d: weight of the root-relative 3-D term (:data:`W_3D`).
     Returns:
         :class:`HandFit`.
     """
@@ -184,20 +192,23 @@ def fit_hand(keypoints_2d, K, world=None, side: str = "right", confidence=None, 
     tr = torch.as_tensor(t0, dtype=dt).requires_grad_(True)
     rel = None if xyz is None else torch.as_tensor(xyz - xyz[0], dtype=dt)
 
-    def losses(go, pose, tr):
-        """(B,) loss of each start."""
+    def losses(go, pose, tr, sigma=GM_SIGMA):
+        """(B,) loss of each start; ``sigma``: the Geman-McClure scale (hand sizes)."""
         kp = hand(global_orient=go, pose=pose, transl=tr, vertices=False).keypoints
         r2 = (((_project(kp, Kt) - uvt) / size_px) ** 2).sum(-1)
-        loss = W_2D * (wt * GM_SIGMA ** 2 * r2 / (r2 + GM_SIGMA ** 2)).sum(-1) / wt.sum().clamp_min(1e-6)
-        if rel is not None:
-            loss = loss + W_3D * ((((kp - kp[:, :1]) - rel) / HAND_LENGTH) ** 2).sum(-1).mean(-1)
+        loss = W_2D * (wt * sigma ** 2 * r2 / (r2 + sigma ** 2)).sum(-1) / wt.sum().clamp_min(1e-6)
+        if rel is not None and weight_3d > 0:
+            loss = loss + weight_3d * ((((kp - kp[:, :1]) - rel) / HAND_LENGTH) ** 2).sum(-1).mean(-1)
         behind = torch.relu(MIN_DEPTH - tr[:, 2]) ** 2
         return loss + W_PRIOR * ((pose - pose0) ** 2).sum(-1) + W_LIMITS * limit_excess(pose) + behind
 
     opt = torch.optim.Adam([{"params": [go, tr], "lr": 0.01}, {"params": [pose], "lr": 0.02}])
     for step in range(iterations):
+        # Geman-McClure is redescending: points far off at the start pull only with a
+        # wide scale, so it narrows from GM_SIGMA_START to GM_SIGMA over the first 2/3
+        sigma = GM_SIGMA_START * (GM_SIGMA / GM_SIGMA_START) ** min(1.0, 1.5 * step / max(iterations - 1, 1))
         opt.zero_grad()
-        losses(go, pose, tr).sum().backward()
+        losses(go, pose, tr, sigma).sum().backward()
         opt.step()
     with torch.no_grad():
         best = int(torch.argmin(losses(go, pose, tr)))
