@@ -98,6 +98,9 @@ def test_flat_hand_features_equal_the_dense_ones():
     flat = module.flat(b["rays_o"].reshape(-1, 3)[order], b["rays_d"].reshape(-1, 3)[order], image,
                        b["joints_n"], b["joint_frames_n"])
     torch.testing.assert_close(flat, dense.reshape(-1, dense.shape[-1])[order], rtol=1e-5, atol=1e-5)
+    one = module.flat(b["rays_o"][1], b["rays_d"][1], torch.zeros(200, dtype=torch.long), b["joints_n"][1:2],
+                      b["joint_frames_n"][1:2])  # one hand, as in reconstruction
+    torch.testing.assert_close(one, dense[1], rtol=1e-5, atol=1e-5)
 
 
 def test_pairs_the_loss_does_not_weigh_are_not_queried():

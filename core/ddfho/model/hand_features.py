@@ -92,6 +92,9 @@ def in_joint_frames(points: torch.Tensor, image: torch.Tensor, inv_frames: torch
     """
     rot = inv_frames[..., :3, :3].transpose(-1, -2).permute(0, 2, 1, 3).reshape(-1, 3, 3 * NUM_JOINTS)  # (B, 3, 48)
     shift = inv_frames[..., :3, 3].reshape(-1, 3 * NUM_JOINTS)  # (B, 48)
+    if inv_frames.shape[0] == 1:  # one hand (reconstruction): no gather
+        mine = points @ rot[0]
+        return (mine + shift[0] if translate else mine).reshape(-1, NUM_JOINTS, 3)
     out = points.new_empty(points.shape[0], 3 * NUM_JOINTS)
     for b in range(inv_frames.shape[0]):
         sel = (image == b).nonzero()[:, 0]
