@@ -249,9 +249,13 @@ def _threshold_line(extra: dict | None) -> str:
     if not found:
         return f"{DEFAULT_THRESHOLD:g} (the default; not calibrated, see `ddfho calibrate`)"
     cal = extra["calibration"]
-    return (", ".join(f"{level} {t:g}" for level, t in found.items())
-            + f" (calibrated on the {cal.get('split', '?')} split of {cal.get('data', '?')}, {cal.get('samples', '?')} "
-              f"samples: {cal.get('criterion', '?')})")
+    samples = cal.get("samples", "?")
+    if isinstance(samples, dict):  # levels calibrated on different numbers of samples
+        levels = ", ".join(f"{level} {t:g} ({samples.get(level, '?')} samples)" for level, t in found.items())
+    else:
+        levels = ", ".join(f"{level} {t:g}" for level, t in found.items()) + f" ({samples} samples)"
+    return (f"{levels}, the point cloud's (calibrated on the {cal.get('split', '?')} split of {cal.get('data', '?')}: "
+            f"{cal.get('criterion', '?')})")
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:

@@ -79,7 +79,12 @@ def test_reconstruction_reads_the_threshold_from_the_checkpoint(tiny_checkpoint,
     assert len(explicit._points(grids, vis, np.zeros(400))) == 400
     main(["model", "info", str(shipped)])
     out = capsys.readouterr().out
-    assert "visibility threshold: draft 0.93, normal 0.9 (calibrated on the val split of somewhere, 7 samples" in out
+    assert "visibility threshold: draft 0.93, normal 0.9 (7 samples), the point cloud's (calibrated on the val " \
+           "split of somewhere" in out
+    record["samples"] = {"draft": 7, "normal": 3}
+    store_calibration(shipped, record)
+    main(["model", "info", str(shipped)])
+    assert "draft 0.93 (7 samples), normal 0.9 (3 samples), the point cloud's" in capsys.readouterr().out
 
 
 def test_threshold_rules():
