@@ -13,7 +13,8 @@ rig), :mod:`.operators_hand`, :mod:`.operators_reference`,
 :mod:`.batch` (headless).
 """
 
-from . import operators_detect, operators_hand, operators_reconstruct, operators_reference, panel, preferences, properties
+from . import (operators_detect, operators_hand, operators_reconstruct, operators_reference, panel, preferences,
+               properties)
 
 _MODULES = (preferences, properties, operators_hand, operators_detect, operators_reference, operators_reconstruct,
             panel)

@@ -62,7 +62,8 @@ def _cmd_hand_detect(args: argparse.Namespace) -> int:
     d = rec["detector"]
     print(f"wrote {args.output}: {rec['side']} hand, confidence {rec['confidence']:.2f} ({d['stage']}, "
           f"{d['landmarker_calls']} landmarker calls), fit {d['reprojection_px']:.1f} px from the landmarks; "
-          f"K from {d['K_source']} (f = {rec['K'][0][0]:.1f} px)" + (f"; overlay {args.overlay}" if args.overlay else ""))
+          f"K from {d['K_source']} (f = {rec['K'][0][0]:.1f} px)"
+          + (f"; overlay {args.overlay}" if args.overlay else ""))
     return 0
 
 

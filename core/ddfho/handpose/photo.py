@@ -62,6 +62,16 @@ def pose_record(image: np.ndarray, K: np.ndarray, side: str | None = None, hand_
     }
 
 
+def reconstruction_pose(image: np.ndarray, K: np.ndarray) -> dict:
+    """:func:`pose_record` for ``ddfho reconstruct`` without ``--hand``: its errors say
+    how to give the hand instead."""
+    try:
+        return pose_record(image, K)
+    except DdfhoError as exc:
+        raise DdfhoError(f"{exc}; or pass --hand H.json (ddfho hand detect --hand-box ... -o H.json writes one, "
+                         "docs/handpose.md)") from None
+
+
 def photo_camera(image_path, width: int, height: int, camera_json=None, focal=None) -> tuple[np.ndarray, str]:
     """(K, its source) for a photo: the camera file, else --focal / EXIF / default FOV."""
     if camera_json is not None:

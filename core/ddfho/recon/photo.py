@@ -124,10 +124,10 @@ def reconstruct_photo(image, hand_json, camera_json, checkpoint, output, frame: 
     report_stage(report, "reading inputs")
     img = load_rgb(image)
     if hand_json is None or camera_json is None:  # detect the hand and/or find K (ddfho.handpose, docs/handpose.md)
-        from ddfho.handpose.photo import photo_camera_or_pose_k, pose_record
+        from ddfho.handpose.photo import photo_camera_or_pose_k, reconstruction_pose
 
         K = photo_camera_or_pose_k(image, img.shape[1], img.shape[0], camera_json, hand_json)
-        pose = read_pose_file(hand_json) if hand_json else pose_from_dict(pose_record(img, K), "detected hand")
+        pose = read_pose_file(hand_json) if hand_json else pose_from_dict(reconstruction_pose(img, K), "detected hand")
     else:
         K = read_camera(Path(camera_json), img.shape[1], img.shape[0])
         pose = read_pose_file(hand_json)
