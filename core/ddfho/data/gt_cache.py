@@ -15,12 +15,15 @@ from __future__ import annotations
 import logging
 import zlib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 
 from ddfho.data.record import Record
 from ddfho.io_utils import atomic_path
+
+if TYPE_CHECKING:  # trimesh (and networkx with it) loads only where a mesh is built
+    import trimesh
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +73,8 @@ class GroundTruthCache:
 
     def object_normalised(self, rec: Record, obj_to_n: np.ndarray) -> trimesh.Trimesh:
         """The record's object mesh in the normalised frame (winding kept outward under a reflection)."""
+        import trimesh
+
         m = rec.load_mesh()
         v = np.asarray(m.vertices, dtype=np.float64) @ obj_to_n[:3, :3].T + obj_to_n[:3, 3]
         f = np.asarray(m.faces)
@@ -125,6 +130,8 @@ class GroundTruthCache:
         sigma = np.concatenate([np.full(n_coarse, 0.01 / s), np.full(n_fine, 0.002 / s)])[:, None]
         pts = np.concatenate([surf + rng.standard_normal(surf.shape) * sigma, uniform_ball(rng, n_uni, 1.0)])
         pts = pts[rng.permutation(len(pts))]
+        import trimesh
+
         mesh_m = trimesh.Trimesh(mesh_n.vertices * s, mesh_n.faces, process=False)  # metres (shifted frame)
         field_ = ObjectSDF(mesh_m, max_cells=4, surface_samples=60000, seed=0)
         sdf = field_.exact(pts * s, truncate=10.0) / s

@@ -11,10 +11,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
-import trimesh
+
+if TYPE_CHECKING:  # trimesh (and networkx with it) loads only where a mesh is built
+    import trimesh
 
 #: Layouts :func:`ddfho.data.factory.build_dataset` understands (docs/datasets.md).
 SUPPORTED_LAYOUTS = (
@@ -84,6 +86,8 @@ def mirror_record(rec: Record) -> Record:
     mesh = rec.mesh
 
     def mirrored_mesh():
+        import trimesh
+
         m = mesh() if callable(mesh) else mesh
         return trimesh.Trimesh(mirror_points(m.vertices), mirror_faces(np.asarray(m.faces)), process=False)
 
