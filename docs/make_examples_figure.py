@@ -1,13 +1,16 @@
 """Make docs/images/examples.png: the default model on the shipped examples.
 
 For each example (test-split photos the model never saw), the photo's hand-centred
-crop with the reconstructed surface projected into it, beside the same view of the
-true object, and the F-scores of the mesh against the true surface (docs/metrics.md).
+crop with three surfaces projected into it: the earlier voxel-closing mesh (grey
+shading), the depth-fusion mesh (coloured from the photo, as ``ddfho reconstruct``
+writes it) and the true object; the F-scores of each mesh against the true surface
+(docs/metrics.md) in the titles.
 
     .venv/bin/python docs/make_examples_figure.py [--checkpoint CK] [--quality draft] \\
         [-o docs/images/examples.png]
 
-Prints one line per example: F@5mm, F@10mm, CD x1e4 and the seconds it took.
+Prints one line per example and meshing: F@5mm, F@10mm, CD x1e4 and the seconds it took.
+The PNG is saved with a 256-colour palette (under 500 KB).
 """
 
 from __future__ import annotations
@@ -29,17 +32,47 @@ def _project(points: np.ndarray, K: np.ndarray) -> np.ndarray:
     return uvw[:, :2] / uvw[:, 2:3]
 
 
-def _shaded(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Surface samples (n, 3) sorted far to near, and their shade from the view ray."""
+def _shaded(vertices: np.ndarray, faces: np.ndarray, n: int, seed: int, colours=None):
+    """Surface samples (n, 3) sorted far to near and their RGB (n, 3) in [0, 1]: the
+    vertex colours of the sample's face (or white) times a shade from the view ray."""
     import trimesh
 
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     pts, face_idx = trimesh.sample.sample_surface(mesh, n, seed=seed)
     normals = mesh.face_normals[face_idx]
     view = pts / np.linalg.norm(pts, axis=1, keepdims=True)
-    shade = 0.35 + 0.65 * np.abs((normals * view).sum(1))
+    shade = 0.45 + 0.55 * np.abs((normals * view).sum(1))
+    base = np.ones((n, 3)) if colours is None else colours[np.asarray(faces)[face_idx, 0], :3] / 255.0
     order = np.argsort(-pts[:, 2])
-    return pts[order], shade[order]
+    return pts[order], (shade[:, None] * base)[order]
+
+
+def _meshes(ex, checkpoint, quality):
+    """{label: (vertices, faces, colours or None, seconds)} of both meshings, camera frame."""
+    import torch
+
+    from ddfho.checkpoint import load_model
+    from ddfho.data.transforms import load_rgb
+    from ddfho.hand.pose_file import read_pose_file
+    from ddfho.recon.inputs import read_camera
+    from ddfho.recon.photo import reconstruct_mesh
+    from ddfho.recon.reconstruct import Reconstructor
+
+    image = load_rgb(ex.image)
+    K = read_camera(ex.camera, image.shape[1], image.shape[0])
+    pose = read_pose_file(ex.hand)
+    t0 = time.perf_counter()
+    verts, faces, colours = reconstruct_mesh(image, K, pose, checkpoint, quality=quality, colour=True)
+    t1 = time.perf_counter()
+    from ddfho.recon.inputs import inference_item
+
+    model, cfg = load_model(checkpoint)
+    item, _ = inference_item(image, K, pose, cfg)
+    with torch.no_grad():
+        old = Reconstructor(model, cfg, quality=quality, meshing="closing")(item)
+    t2 = time.perf_counter()
+    return image, K, {"earlier meshing (voxel closing)": (old.vertices_camera, old.faces, None, t2 - t1),
+                      "depth fusion, photo colours": (verts, faces, colours, t1 - t0)}
 
 
 def main(argv=None) -> int:
@@ -48,15 +81,12 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import trimesh
+    from PIL import Image
 
-    from ddfho.data.transforms import load_rgb
     from ddfho.default_model import resolve_checkpoint
     from ddfho.examples import example, list_examples
-    from ddfho.hand.pose_file import read_pose_file
     from ddfho.io_utils import atomic_path
     from ddfho.metrics import evaluate_points, sample_surface
-    from ddfho.recon.inputs import read_camera
-    from ddfho.recon.photo import reconstruct_mesh
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", help="default: the shipped default model")
@@ -65,47 +95,49 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     checkpoint = resolve_checkpoint(args.checkpoint)
     names = list_examples()
-    fig, axes = plt.subplots(2, len(names), figsize=(2.6 * len(names), 5.6), dpi=110, squeeze=False)
+    fig, axes = plt.subplots(3, len(names), figsize=(2.6 * len(names), 8.2), dpi=100, squeeze=False)
     for col, name in enumerate(names):
         ex = example(name)
-        image = load_rgb(ex.image)
-        K = read_camera(ex.camera, image.shape[1], image.shape[0])
-        t0 = time.perf_counter()
-        verts, faces = reconstruct_mesh(image, K, read_pose_file(ex.hand), checkpoint, quality=args.quality)
-        seconds = time.perf_counter() - t0
+        image, K, meshes = _meshes(ex, checkpoint, args.quality)
         gt = trimesh.load(ex.ground_truth, force="mesh", process=False)
-        scores = evaluate_points(sample_surface(verts, faces, n=10000, seed=0),
-                                 sample_surface(gt.vertices, gt.faces, n=10000, seed=0))
-        print(f"{name}: F@5mm {scores['f@5mm']:.3f}  F@10mm {scores['f@10mm']:.3f}  "
-              f"CD x1e4 {scores['cd_x1e4']:.3f}  {seconds:.1f} s", flush=True)
+        gt_pts = sample_surface(gt.vertices, gt.faces, n=10000, seed=0)
         gt_uv = _project(np.asarray(gt.vertices), K)
         lo, hi = gt_uv.min(0), gt_uv.max(0)
         centre, half = (lo + hi) / 2, max(hi - lo) * 0.8 + 8
-        for row, (label, v, f, colour) in enumerate((("reconstructed", verts, faces, (0.1, 0.75, 0.3)),
-                                                     ("true object", np.asarray(gt.vertices), gt.faces,
-                                                      (0.9, 0.3, 0.2)))):
+        rows = [(label, v, f, c, evaluate_points(sample_surface(v, f, n=10000, seed=0), gt_pts))
+                for label, (v, f, c, seconds) in meshes.items()]
+        for label, (v, f, c, seconds) in meshes.items():
+            s = evaluate_points(sample_surface(v, f, n=10000, seed=0), gt_pts)
+            print(f"{name} {label}: F@5mm {s['f@5mm']:.3f}  F@10mm {s['f@10mm']:.3f}  CD x1e4 {s['cd_x1e4']:.3f}  "
+                  f"{seconds:.1f} s", flush=True)
+        rows.append(("true object", np.asarray(gt.vertices), np.asarray(gt.faces),
+                     np.tile(np.array([[230, 80, 60, 255]], dtype=np.uint8), (len(gt.vertices), 1)), None))
+        for row, (label, v, f, c, s) in enumerate(rows):
             ax = axes[row, col]
             ax.imshow(image)
-            pts, shade = _shaded(v, f, 6000, seed=col)
+            pts, rgb = _shaded(v, f, 6000, seed=col, colours=c)
             uv = _project(pts, K)
-            ax.scatter(uv[:, 0], uv[:, 1], s=1.2, c=shade[:, None] * np.asarray(colour)[None], alpha=0.8,
-                       linewidths=0)
+            ax.scatter(uv[:, 0], uv[:, 1], s=1.4, c=np.clip(rgb, 0, 1), alpha=0.9, linewidths=0)
             ax.set_xlim(centre[0] - half, centre[0] + half)
             ax.set_ylim(centre[1] + half, centre[1] - half)
             ax.set_xticks([])
             ax.set_yticks([])
-            if row == 0:
-                ax.set_title(f"{name}\nF@5 {scores['f@5mm']:.2f}  F@10 {scores['f@10mm']:.2f}", fontsize=9)
+            title = name if row == 0 else ""
+            if s is not None:
+                title += f"\nF@5 {s['f@5mm']:.2f}  F@10 {s['f@10mm']:.2f}"
+            ax.set_title(title.strip(), fontsize=8)
             if col == 0:
-                ax.set_ylabel(label, fontsize=9)
+                ax.set_ylabel(label, fontsize=8)
     fig.suptitle(f"Default model ({Path(checkpoint).name}), {args.quality} quality, on the shipped test examples",
                  fontsize=10)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
+    small = io.BytesIO()
+    Image.open(io.BytesIO(buf.getvalue())).convert("RGB").quantize(256).save(small, format="PNG", optimize=True)
     with atomic_path(Path(args.output)) as tmp:
-        tmp.write_bytes(buf.getvalue())
-    print(f"wrote {args.output}")
+        tmp.write_bytes(small.getvalue())
+    print(f"wrote {args.output} ({len(small.getvalue()) / 1024:.0f} KB)")
     return 0
 
 
