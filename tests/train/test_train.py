@@ -187,19 +187,19 @@ def test_interrupted_evaluation_resumes_where_it_stopped(train_data, tmp_path, m
     whole = evaluate(ck, train_data, tmp_path / "whole", split="train", quality="draft", progress=False)
     real_call, calls = Reconstructor.__call__, []
 
-    def interrupted(self, item, progress=None):
+    def interrupted(self, item, progress=None, hand=None):
         calls.append(int(item["index"]))
         if len(calls) == 3:
             raise KeyboardInterrupt
-        return real_call(self, item, progress)
+        return real_call(self, item, progress, hand)
 
     monkeypatch.setattr(Reconstructor, "__call__", interrupted)
     with pytest.raises(KeyboardInterrupt):
         evaluate(ck, train_data, tmp_path / "resumed", split="train", quality="draft", progress=False)
     assert (tmp_path / "resumed" / PARTIAL_NAME).is_file()
     calls.clear()
-    monkeypatch.setattr(Reconstructor, "__call__", lambda self, item, progress=None: (calls.append(1),
-                                                                                       real_call(self, item))[1])
+    monkeypatch.setattr(Reconstructor, "__call__", lambda self, item, progress=None, hand=None: (
+        calls.append(1), real_call(self, item, progress, hand))[1])
     resumed = evaluate(ck, train_data, tmp_path / "resumed", split="train", quality="draft", progress=False)
     assert len(calls) == whole["samples"] - 2  # only the samples not done before
     assert resumed["summary"]["mesh"]["overall"] == whole["summary"]["mesh"]["overall"]
