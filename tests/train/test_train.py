@@ -1,5 +1,6 @@
 """Training runs, checkpoints and resumes exactly; bad checkpoints give clear errors;
-the trained model reconstructs and evaluates end to end."""
+user inputs reconstruct to a closed mesh; a briefly trained model reconstructs and
+evaluates end to end, well above an untrained one (slow)."""
 
 import json
 import os
@@ -7,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -85,33 +87,93 @@ def test_bad_checkpoints_give_one_line_errors(tmp_path, test_cfg):
         load_model(mismatched)
 
 
-def test_trained_model_reconstructs_and_evaluates(train_data, test_cfg, tmp_path, capsys):
-    train(test_cfg, train_data, tmp_path / "run", progress=False)
-    ck = tmp_path / "run" / "checkpoints" / "last.pt"
-    out = tmp_path / "eval"
-    assert main(["evaluate", "--checkpoint", str(ck), "--data", str(train_data), "--split", "train",
-                 "--quality", "draft", "--out", str(out), "--quiet"]) == 0
-    report = json.loads((out / "report.json").read_text())
-    assert (out / "report.md").exists() and (out / "report.png").exists()
-    assert "f@10mm" in json.dumps(report)
-    # a user's photo: image + hand JSON + camera JSON straight from a sample's metadata
+def _user_inputs(train_data, tmp_path, i=0):
+    """A user's photo: the sample's image + hand JSON + camera JSON from its metadata."""
     from ddfho.data.sample_format import read_sample
 
-    s = read_sample(train_data, 0, rays=False)
+    s = read_sample(train_data, i, rays=False)
     (tmp_path / "hand.json").write_text(json.dumps({k: s.meta["hand"][k] for k in ("global_orient", "pose", "transl")}))
     (tmp_path / "cam.json").write_text(json.dumps({"K": s.meta["camera"]["K"], "width": 64, "height": 64}))
-    mesh_path = tmp_path / "object.ply"
-    rc = main(["reconstruct", "--image", str(train_data / "samples" / "0000000" / "rgb.png"), "--hand",
-               str(tmp_path / "hand.json"), "--camera", str(tmp_path / "cam.json"), "--checkpoint", str(ck),
-               "-o", str(mesh_path), "--quality", "draft", "--quiet"])
-    # a 4-step model may find no object: then the one-line "too few surface points" error, nothing else
-    if rc == 0:
-        import trimesh
+    return ["--image", str(train_data / "samples" / f"{i:07d}" / "rgb.png"), "--hand", str(tmp_path / "hand.json"),
+            "--camera", str(tmp_path / "cam.json")]
 
-        assert trimesh.load(mesh_path).is_watertight
-    else:
-        assert rc == 2 and "too few surface points" in capsys.readouterr().err
-        assert not mesh_path.exists()
+
+def test_user_inputs_reconstruct_to_a_closed_mesh_in_the_hands_domain(train_data, tmp_path):
+    """Image + hand JSON + camera JSON through `ddfho reconstruct` with a checkpoint of known
+    output (every ray a sure hit at half the domain radius): a watertight mesh, in the
+    camera frame, inside the hand's domain ball (the unit ball of the normalised frame),
+    as large as those hits make it."""
+    import trimesh
+
+    from ddfho.config import Config
+    from ddfho.data import batch as B
+    from ddfho.data.factory import build_dataset
+    from tests.fixed_models import fixed_checkpoint
+
+    ck = fixed_checkpoint(tmp_path / "sure-hit.pt")
+    mesh_path = tmp_path / "object.ply"
+    assert main(["reconstruct", *_user_inputs(train_data, tmp_path), "--checkpoint", str(ck), "-o", str(mesh_path),
+                 "--quality", "draft", "--quiet"]) == 0
+    mesh = trimesh.load(mesh_path)
+    assert mesh.is_watertight and len(mesh.faces) > 100
+    n2c = build_dataset(train_data, "train", Config(), train=False).get(0, extras=False)[B.NORM_TO_CAM].double().numpy()
+    radius = np.linalg.norm(n2c[:3, 0])  # metres per normalised unit
+    assert np.linalg.norm(mesh.vertices - n2c[:3, 3], axis=1).max() <= 1.02 * radius
+    assert mesh.extents.min() > 0.25 * radius  # the blob the sure hits describe, not a speck
+
+
+@pytest.mark.slow
+def test_trained_model_beats_an_untrained_one(train_data, tmp_path, capsys):
+    """Trained briefly on the four rendered samples (configs/overfit8.yaml, TRAINED_STEPS
+    steps), the model reconstructs them: `ddfho evaluate` scores F@10mm on the mesh well
+    above an untrained model of the same config, and `ddfho reconstruct` on a user's
+    inputs gives a watertight mesh near the true object (slow: minutes on 2 cores)."""
+    import trimesh
+
+    from ddfho.config import load_config
+    from ddfho.model.factory import build_model
+
+    cfg = load_config(ROOT / "configs" / "overfit8.yaml")
+    cfg.train.max_steps, cfg.train.batch_size, cfg.train.checkpoint_every = TRAINED_STEPS, 4, 10_000
+    train(cfg, train_data, tmp_path / "run", progress=False)
+    trained = tmp_path / "run" / "checkpoints" / "last.pt"
+    torch.manual_seed(0)
+    untrained = save_checkpoint(tmp_path / "untrained.pt", model=build_model(cfg), cfg=cfg, step=0, epoch=0)
+    scores = {}
+    for name, ck in (("trained", trained), ("untrained", untrained)):
+        out = tmp_path / f"eval-{name}"
+        assert main(["evaluate", "--checkpoint", str(ck), "--data", str(train_data), "--split", "train",
+                     "--quality", "draft", "--out", str(out), "--quiet"]) == 0
+        assert (out / "report.md").exists() and (out / "report.png").exists()
+        scores[name] = json.loads((out / "report.json").read_text())
+    f_trained, f_untrained = (scores[k]["summary"]["overall"]["f@10mm"] for k in ("trained", "untrained"))
+    assert f_trained >= f_untrained + MIN_GAIN and f_trained >= MIN_F10, (f_trained, f_untrained)
+    mesh_path = tmp_path / "object.ply"
+    assert main(["reconstruct", *_user_inputs(train_data, tmp_path), "--checkpoint", str(trained), "-o",
+                 str(mesh_path), "--quality", "draft", "--quiet"]) == 0, capsys.readouterr().err
+    mesh = trimesh.load(mesh_path)
+    assert mesh.is_watertight
+    truth = _true_object_in_camera(train_data, 0)
+    assert np.linalg.norm(mesh.centroid - truth.centroid) < 0.03  # metres; the objects are 5-20 cm
+
+
+#: Training steps of the slow end-to-end test and what they must reach (F@10mm on the
+#: mesh of the four training samples, draft quality) against an untrained model.
+TRAINED_STEPS = 100  # measured here: F@10mm 0.62 after 100 steps, 0.45 after 200 (an untrained model: 0)
+MIN_F10 = 0.3
+MIN_GAIN = 0.3
+
+
+def _true_object_in_camera(root, i):
+    """The true object of training sample ``i`` in its camera frame, metres."""
+    import trimesh
+
+    from ddfho.config import Config
+    from ddfho.data.factory import build_dataset
+
+    v, f, cam_to_hand = build_dataset(root, "train", Config(), train=False).ground_truth(i)
+    hand_to_cam = np.linalg.inv(cam_to_hand)
+    return trimesh.Trimesh(v @ hand_to_cam[:3, :3].T + hand_to_cam[:3, 3], f, process=False)
 
 
 def test_reconstruct_rejects_bad_inputs(tmp_path, capsys):
