@@ -8,8 +8,9 @@ Per sample of the dataset's test (else train) split and per meshing (each with i
 query rays: the fusion's object-centred views, the closing's full-ball grids): building
 the inputs (crop, hand frames, the hand's mesh), encoding the image, querying the DDF,
 meshing (with the hand cut-back), and the total; then the median of each.  Also the
-volume of the mesh inside the hand's mesh before and after the cut-back (cm³), and the
-faces.  Without a checkpoint a randomly initialised model of the config is timed (its
+volume of the mesh inside the hand's mesh before and after the cut-back (cm³), the
+faces, and the CPU seconds per sample (``time.process_time``: far less sensitive than
+wall time to other jobs on a shared machine).  Without a checkpoint a randomly initialised model of the config is timed (its
 query cost is the same; its meshes are not meaningful).
 """
 
@@ -59,12 +60,14 @@ def main() -> None:
                               "pen_closing": []}
     scale_cm3 = None
     rays: dict[str, list[int]] = {m: [] for m in recs}
+    cpu: dict[str, list[float]] = {m: [] for m in recs}  # CPU seconds of the whole sample (both encodes)
     n_coarse = len(view_grids(*COARSE).origins)
     with torch.no_grad():  # warm-up: the first forward pass allocates; time neither method with it
         recs["fusion"].query_views(ds.get(0, extras=False))
     for i in range(min(args.n, len(ds))):
         order = list(recs.items())
         for meshing, rec in order if i % 2 == 0 else order[::-1]:  # alternating: both see the same load
+            c0 = time.process_time()
             t0 = time.perf_counter()
             item = ds.get(i, extras=False)
             hand = hand_mesh_normalised(ds.builder, ds.observed_record(i))
@@ -85,6 +88,7 @@ def main() -> None:
                 print(f"sample {i} ({meshing}): {exc}")
                 mesh = None
             t4 = time.perf_counter()
+            cpu[meshing].append(time.process_time() - c0)
             for k, v in (("inputs", t1 - t0), ("encode", t2 - t1), ("query", t3 - t2 - (t2 - t1)),
                          ("mesh", t4 - t3), ("total", t4 - t0 - (t2 - t1))):
                 stages[meshing].setdefault(k, []).append(v)
@@ -107,7 +111,8 @@ def main() -> None:
     for meshing, rec in recs.items():
         print(f"{meshing}: {statistics.median(rays[meshing]):.0f} query rays (median), meshing {rec.resolution} "
               f"voxels; median seconds: "
-              + ", ".join(f"{k} {statistics.median(v):.2f}" for k, v in stages[meshing].items()))
+              + ", ".join(f"{k} {statistics.median(v):.2f}" for k, v in stages[meshing].items())
+              + f"; CPU seconds (all threads, the timing encode included) {statistics.median(cpu[meshing]):.2f}")
     for k, v in extra.items():
         if v:
             print(f"{k}: median {statistics.median(v):.3g}, mean {np.mean(v):.3g} "

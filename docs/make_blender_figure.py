@@ -147,7 +147,8 @@ def main(argv=None) -> int:
     strip = np.concatenate(panels, axis=1)
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray((np.clip(strip, 0, 1) * 255).astype(np.uint8)).save(out)
+    # a 256-colour palette keeps the README's picture under 500 KB
+    Image.fromarray((np.clip(strip, 0, 1) * 255).astype(np.uint8)).quantize(256).save(out, optimize=True)
     print(f"wrote {out} ({meta['object']['category']}, sample {args.sample}, checkpoint {ck})")
     return 0
 
