@@ -174,7 +174,8 @@ def test_register_and_check_the_test_interpreter(tmp_path, monkeypatch):
     ({"hand": {"pose": [0] * 44}}, "request: 'hand': 'pose' has 44 values, expected 45"),
     ({"output": "mesh.obj"}, "'output' must be a .npz file"),
     ({"image_size": [128]}, "'image_size' must be [width, height]"),
-    ({"colour": 1}, "unknown entries ['colour']"),
+    ({"colour": 1}, "'colour' must be true or false"),
+    ({"color": True}, "unknown entries ['color']"),
     ({"image": None}, "'image' must be a file path"),
 ])
 def test_bad_requests_give_one_line_errors(make_request, change, message):

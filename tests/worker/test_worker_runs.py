@@ -59,9 +59,11 @@ def test_request_gives_a_mesh_with_streamed_progress(make_request, domain_ball):
     assert client.error is None and client.returncode == 0
     assert result["mesh"] == os.path.abspath(request["output"]) and result["seconds"] > 0
     with np.load(result["mesh"]) as mesh:
-        v, f = mesh["vertices"], mesh["faces"]
+        v, f, colours = mesh["vertices"], mesh["faces"], mesh["colours"]
     assert v.dtype == np.float32 and v.shape == (result["vertices"], 3) and np.isfinite(v).all()
     assert f.dtype == np.int32 and f.shape == (result["faces"], 3) and 0 <= f.min() and f.max() < len(v)
+    # the add-on shows these photo colours on the inserted mesh
+    assert colours.dtype == np.uint8 and colours.shape == (len(v), 4)
     # camera frame, metres: the fixed model's blob lies inside the hand's domain ball
     centre, radius = domain_ball(request["hand"])
     assert np.linalg.norm(v - centre, axis=1).max() < 1.05 * radius

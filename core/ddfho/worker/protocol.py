@@ -33,7 +33,7 @@ EXIT_OK, EXIT_ERROR, EXIT_CANCELLED = 0, 1, 3
 
 _REQUIRED = ("image", "K", "hand", "output")
 _OPTIONAL = {"id": None, "image_size": None, "checkpoint": None, "quality": DEFAULT_QUALITY, "device": "cpu",
-             "export": None}
+             "export": None, "colour": True}
 
 
 def cancel_message(request_id=None) -> dict:
@@ -61,6 +61,7 @@ class Request:
     returns, in the OpenCV camera frame (metres, radians).  checkpoint: path, or None
     for the default model.  output: the .npz mesh to write.  export: also write the
     mesh here (camera frame; any format ``ddfho reconstruct`` writes), or None.
+    colour: give the mesh vertex colours from the photo (stored as "colours" in the .npz).
     id: the parent's tag for the request (any JSON value), repeated in its events.
     """
 
@@ -74,6 +75,7 @@ class Request:
     quality: str = DEFAULT_QUALITY
     device: str = "cpu"
     export: Path | None = None
+    colour: bool = True
 
     def check_image(self, width: int, height: int) -> None:
         """The loaded image (``width`` x ``height`` px) must be the size K is for."""
@@ -125,11 +127,13 @@ def parse_request(data) -> Request:
                          f"got {data['device']!r}")
     if not isinstance(data["id"], (str, int, type(None))) or isinstance(data["id"], bool):
         raise DdfhoError(f"request: 'id' must be a string or an integer, got {data['id']!r}")
+    if not isinstance(data["colour"], bool):
+        raise DdfhoError(f"request: 'colour' must be true or false, got {data['colour']!r}")
     return Request(id=data["id"], image=_path(data, "image"), K=camera_from_dict({"K": data["K"]}, 0, 0, "request"),
                    hand=pose_from_dict(data["hand"], "request: 'hand'"), output=output, image_size=size,
                    checkpoint=None if data["checkpoint"] is None else _path(data, "checkpoint"),
                    quality=data["quality"], device=data["device"],
-                   export=None if data["export"] is None else _path(data, "export"))
+                   export=None if data["export"] is None else _path(data, "export"), colour=data["colour"])
 
 
 def _plain(value):

@@ -194,14 +194,18 @@ def preload() -> None:
         from ddfho.data import items  # noqa: F401 - builds the model's inputs
 
 
-def write_mesh_npz(path: Path, vertices, faces) -> Path:
-    """Write ``vertices`` (V, 3) float32 and ``faces`` (F, 3) int32 to an .npz, atomically."""
+def write_mesh_npz(path: Path, vertices, faces, colours=None) -> Path:
+    """Write ``vertices`` (V, 3) float32, ``faces`` (F, 3) int32 and, when given,
+    ``colours`` (V, 4) uint8 RGBA to an .npz, atomically."""
     import numpy as np
 
     from ddfho.io_utils import atomic_path
 
+    arrays = {"vertices": np.asarray(vertices, dtype=np.float32), "faces": np.asarray(faces, dtype=np.int32)}
+    if colours is not None:
+        arrays["colours"] = np.asarray(colours, dtype=np.uint8)
     with atomic_path(path) as tmp:
-        np.savez(tmp, vertices=np.asarray(vertices, dtype=np.float32), faces=np.asarray(faces, dtype=np.int32))
+        np.savez(tmp, **arrays)
     return path
 
 
@@ -229,15 +233,18 @@ def serve(request_text, events: Events, cancel: threading.Event, models: ModelCa
         image = load_rgb(request.image)
         request.check_image(image.shape[1], image.shape[0])
         models.loaded = False
-        verts, faces = reconstruct_mesh(image, request.K, request.hand, request.checkpoint, quality=request.quality,
-                                        device=request.device, frame="camera", report=report, load_model=models.load)
+        mesh = reconstruct_mesh(image, request.K, request.hand, request.checkpoint, quality=request.quality,
+                                device=request.device, frame="camera", report=report, load_model=models.load,
+                                colour=request.colour)
+        verts, faces = mesh[:2]
+        colours = mesh[2] if request.colour else None
         report_stage(report, "writing mesh")
         extra = {}
         if request.export is not None:
             from ddfho.io_utils import write_mesh
 
-            extra["export"] = str(write_mesh(request.export, verts, faces).resolve())
-        path = write_mesh_npz(request.output, verts, faces)
+            extra["export"] = str(write_mesh(request.export, verts, faces, colours=colours).resolve())
+        path = write_mesh_npz(request.output, verts, faces, colours)
         events.send("result", mesh=str(path.resolve()), vertices=len(verts), faces=len(faces),
                     seconds=round(time.monotonic() - t0, 3), model_loaded=models.loaded,
                     model_seconds=round(models.seconds if models.loaded else 0.0, 3), **extra)
