@@ -32,6 +32,40 @@ def _dot(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return (x * y).sum(-1)
 
 
+def ray_segment_candidates(d: torch.Tensor, e: torch.Tensor, r: torch.Tensor):
+    """The four candidate minimisers of ``|r + s d - u e|^2`` over ``s >= 0, 0 <= u <= 1``
+    (see :func:`closest_points_ray_segment`), in the order interior, s = 0, u = 0, u = 1.
+
+    d: (..., 3) ray directions; e: (..., 3) segment vectors ``b - a``; r: (..., 3) ray
+    origins minus ``a``; all three broadcast.  Returns ``(s_all, u_all, dots)``: s_all,
+    u_all (..., 4) and dots = (d.d, e.e, d.e, d.r, e.r), each of its own broadcast shape.
+    """
+    dd, ee, de, dr, er = _dot(d, d), _dot(e, e), _dot(d, e), _dot(d, r), _dot(e, r)
+    tiny = torch.finfo(dd.dtype).tiny
+    dd_safe = dd.clamp_min(tiny)
+    ee_pos = ee > tiny
+    ee_safe = torch.where(ee_pos, ee, torch.ones_like(ee))
+    zero = torch.zeros_like(de)
+    # 1. interior stationary point (non-parallel lines only).  An infeasible one becomes
+    # (0, 0), a feasible point whose distance is exact, so it can never win wrongly.
+    denom = dd * ee - de * de
+    ok = denom > 1e-12 * dd * ee
+    denom_safe = torch.where(ok, denom, torch.ones_like(denom))
+    s_in = (de * er - ee * dr) / denom_safe
+    u_in = (dd * er - de * dr) / denom_safe
+    ok = ok & (s_in >= 0) & (u_in >= 0) & (u_in <= 1)
+    s_in = torch.where(ok, s_in, zero)
+    u_in = torch.where(ok, u_in, zero)
+    # 2. s = 0: closest segment point to the origin; 3. u = 0: closest ray point to a;
+    # 4. u = 1: closest ray point to b
+    u_0 = torch.where(ee_pos, (er / ee_safe).clamp(0.0, 1.0), zero)
+    s_a = ((-dr / dd_safe).clamp_min(0.0)).expand_as(zero)
+    s_b = (((de - dr) / dd_safe).clamp_min(0.0)).expand_as(zero)
+    s_all = torch.stack((s_in, zero, s_a, s_b), -1)
+    u_all = torch.stack((u_in, u_0, zero, torch.ones_like(zero)), -1)
+    return s_all, u_all, (dd, ee, de, dr, er)
+
+
 def closest_points_ray_segment(
     origins: torch.Tensor, dirs: torch.Tensor, seg_a: torch.Tensor, seg_b: torch.Tensor
 ) -> RaySegmentClosest:
@@ -67,40 +101,7 @@ def closest_points_ray_segment(
         ) from None
     e = b - a
     r = o - a
-    dd = _dot(d, d)
-    ee = _dot(e, e)
-    de = _dot(d, e)
-    dr = _dot(d, r)
-    er = _dot(e, r)
-    tiny = torch.finfo(dd.dtype).tiny
-    dd_safe = dd.clamp_min(tiny)
-    ee_pos = ee > tiny
-    ee_safe = torch.where(ee_pos, ee, torch.ones_like(ee))
-    zero = torch.zeros_like(dd)
-
-    # 1. interior stationary point (non-parallel lines only)
-    denom = dd * ee - de * de
-    ok = denom > 1e-12 * dd * ee
-    denom_safe = torch.where(ok, denom, torch.ones_like(denom))
-    s_in = (de * er - ee * dr) / denom_safe
-    u_in = (dd * er - de * dr) / denom_safe
-    ok = ok & (s_in >= 0) & (u_in >= 0) & (u_in <= 1)
-    # An infeasible interior candidate becomes (0, 0), a feasible point whose distance
-    # is exact, so it can never win wrongly.
-    s_in = torch.where(ok, s_in, zero)
-    u_in = torch.where(ok, u_in, zero)
-    # 2. s = 0: closest segment point to the origin
-    s_0 = zero
-    u_0 = torch.where(ee_pos, (er / ee_safe).clamp(0.0, 1.0), zero)
-    # 3. u = 0: closest ray point to a
-    s_a = (-dr / dd_safe).clamp_min(0.0)
-    u_a = zero
-    # 4. u = 1: closest ray point to b
-    s_b = ((de - dr) / dd_safe).clamp_min(0.0)
-    u_b = torch.ones_like(dd)
-
-    s_all = torch.stack((s_in, s_0, s_a, s_b), -1)
-    u_all = torch.stack((u_in, u_0, u_a, u_b), -1)
+    s_all, u_all, _ = ray_segment_candidates(d, e, r)
     diff = r[..., None, :] + s_all[..., None] * d[..., None, :] - u_all[..., None] * e[..., None, :]
     d2 = (diff * diff).sum(-1)
     best = d2.argmin(-1, keepdim=True)

@@ -17,7 +17,7 @@ from torch import nn
 from ddfho.geometry.camera import invert_transform
 from ddfho.geometry.frames import transform_directions, transform_points
 from ddfho.geometry.geodesic import bone_lengths, joint_geodesic_matrix, nearest_joints_geodesic
-from ddfho.geometry.segments import ClosestBone, bone_endpoints, closest_bone
+from ddfho.geometry.segments import ClosestBone, bone_endpoints, closest_bone, ray_segment_candidates
 from ddfho.hand.skeleton import BONES, NUM_JOINTS
 
 #: Size of F3D^G: origin and direction in each of the 16 joint frames.
@@ -136,22 +136,8 @@ def flat_closest_bone(rays_o: torch.Tensor, rays_d: torch.Tensor, bone_a: torch.
     o, d = rays_o[:, None], rays_d[:, None]
     e = bone_b - bone_a
     r = o - bone_a
-    dd, ee, de, dr, er, rr = _dot(d, d), _dot(e, e), _dot(d, e), _dot(d, r), _dot(e, r), _dot(r, r)
-    tiny = torch.finfo(dd.dtype).tiny
-    dd_safe = dd.clamp_min(tiny)
-    ee_pos = ee > tiny
-    ee_safe = torch.where(ee_pos, ee, torch.ones_like(ee))
-    zero = torch.zeros_like(ee)
-    denom = dd * ee - de * de
-    ok = denom > 1e-12 * dd * ee
-    denom_safe = torch.where(ok, denom, torch.ones_like(denom))
-    s_in = (de * er - ee * dr) / denom_safe
-    u_in = (dd * er - de * dr) / denom_safe
-    ok = ok & (s_in >= 0) & (u_in >= 0) & (u_in <= 1)
-    s_all = torch.stack((torch.where(ok, s_in, zero), zero, (-dr / dd_safe).clamp_min(0.0),
-                         ((de - dr) / dd_safe).clamp_min(0.0)), -1)  # (N, nb, 4)
-    u_all = torch.stack((torch.where(ok, u_in, zero), torch.where(ee_pos, (er / ee_safe).clamp(0.0, 1.0), zero),
-                         zero, torch.ones_like(ee)), -1)
+    s_all, u_all, (dd, ee, de, dr, er) = ray_segment_candidates(d, e, r)  # (N, nb, 4)
+    rr = _dot(r, r)
     dd4, ee4, de4, dr4, er4 = (t[..., None] for t in (dd.expand_as(ee), ee, de, dr, er))
     d2 = rr[..., None] + s_all * (s_all * dd4 + 2.0 * dr4) + u_all * (u_all * ee4 - 2.0 * er4) - 2.0 * s_all * u_all * de4
     n, nb = ee.shape
