@@ -46,17 +46,25 @@ def clean_solid(field: np.ndarray, min_fraction: float = 0.1) -> np.ndarray:
         out[gone] = np.abs(out[gone]) + 1e-3
         inside &= ~gone
     # outside space that cannot reach the grid's border (6-connected, as a void would be)
-    bg, m = ndimage.label(~inside)
-    if m > 1:
-        border = np.zeros(m + 1, dtype=bool)
-        for sl in (np.s_[0], np.s_[-1]):
-            border[np.unique(bg[sl, :, :])] = True
-            border[np.unique(bg[:, sl, :])] = True
-            border[np.unique(bg[:, :, sl])] = True
-        border[0] = True  # label 0 is the inside itself
-        void = ~border[bg]
-        out[void] = -np.abs(out[void]) - 1e-3
+    void = enclosed(~inside)
+    out[void] = -np.abs(out[void]) - 1e-3
     return out
+
+
+def enclosed(mask: np.ndarray) -> np.ndarray:
+    """The voxels of ``mask`` (3-D bool) whose 6-connected region of ``mask`` does not
+    reach the grid's border: the voids a closed surface encloses when ``mask`` is the
+    space outside a solid."""
+    labels, n = ndimage.label(mask)
+    if n == 0:
+        return np.zeros_like(mask)
+    border = np.zeros(n + 1, dtype=bool)
+    for sl in (np.s_[0], np.s_[-1]):
+        border[np.unique(labels[sl, :, :])] = True
+        border[np.unique(labels[:, sl, :])] = True
+        border[np.unique(labels[:, :, sl])] = True
+    border[0] = True  # label 0 is outside the mask
+    return ~border[labels]
 
 
 def hand_mesh_normalised(builder, record) -> tuple[np.ndarray, np.ndarray]:

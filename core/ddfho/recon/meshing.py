@@ -121,16 +121,9 @@ def points_from_ddf(origins, dirs, vis_prob, dist, threshold: float = 0.5):
 def _fill_interior(solid: np.ndarray) -> np.ndarray:
     """``solid`` plus every background region that does not touch the grid border
     (6-connected background, like ``binary_fill_holes`` but with one labelling pass)."""
-    labels, n = ndimage.label(~solid)
-    if n == 0:
-        return solid.copy()
-    border = np.zeros(n + 1, dtype=bool)
-    for sl in (np.s_[0], np.s_[-1]):
-        border[np.unique(labels[sl, :, :])] = True
-        border[np.unique(labels[:, sl, :])] = True
-        border[np.unique(labels[:, :, sl])] = True
-    border[0] = True  # label 0 is the solid itself
-    return solid | ~border[labels]
+    from ddfho.recon.hygiene import enclosed
+
+    return solid | enclosed(~solid)
 
 
 def _fill_slices(solid: np.ndarray) -> np.ndarray:
