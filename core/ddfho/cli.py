@@ -67,6 +67,19 @@ def _cmd_hand_detect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_hand_train_keypoints(args: argparse.Namespace) -> int:
+    from ddfho.handpose.keypoint_train import export_weights, train
+
+    if args.steps > 0:
+        last = train(args.data, args.out, steps=args.steps, batch=args.batch, lr=args.lr, threads=args.threads,
+                     init=None if args.no_init else "default", val_every=args.val_every, progress=not args.quiet)
+        print(f"trained keypoint net: {last}")
+    if args.export:
+        path = export_weights(args.out, args.export, data_command=args.data_command or f"data: {args.data}")
+        print(f"wrote {path}")
+    return 0
+
+
 def _resolution(text: str) -> tuple[int, int]:
     try:
         if "x" in text:
@@ -128,7 +141,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
         hand = load_hand(args.mano)
     result = train(cfg, Path(args.data), Path(args.out), resume=args.resume, device=args.device,
-                   progress=not args.quiet, data_kind=args.data_kind, hand=hand)
+                   progress=not args.quiet, data_kind=args.data_kind, hand=hand, init=args.init)
     print(f"ddfho train: {result['steps']} steps in {result['seconds']:.1f} s; checkpoint {result['checkpoint']}")
     return 0
 
@@ -142,16 +155,21 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
         hand = load_hand(args.mano)
     out = Path(args.out) if args.out else Path(args.checkpoint).resolve().parent.parent / f"eval-{args.split}" \
-        f"{'-noise' + str(args.pose_noise) if args.pose_noise else ''}"
+        f"{'-noise' + str(args.pose_noise) if args.pose_noise else ''}{'-detected' if args.hand == 'detected' else ''}"
     result = evaluate(args.checkpoint, args.data, out, split=args.split, pose_noise=args.pose_noise, limit=args.limit,
                       quality=args.quality, device=args.device, progress=not args.quiet, data_kind=args.data_kind,
-                      hand=hand)
+                      hand=hand, hand_source=args.hand)
     scores = []
     for source in ("points", "mesh"):
         o = result["summary"][source]["overall"]
         scores.append(f"{source} F@5mm {o.get('f@5mm', float('nan')):.3f}, F@10mm {o.get('f@10mm', float('nan')):.3f}, "
                       f"CD x1e4 {o.get('cd_x1e4', float('nan')):.3f}")
     normal = result["summary"]["mesh"]["overall"].get("normal_deg")
+    det = result.get("hand_detection")
+    if det:  # --hand detected
+        kr = det["keypoints_rootrel_mm"]
+        scores.append(f"hand found in {det['found']}/{det['samples']} (the others scored as empty predictions), "
+                      f"root-relative keypoint error mean {kr['mean']:.1f} mm, median {kr['median']:.1f} mm")
     print(f"ddfho evaluate: {result['samples']} samples; {'; '.join(scores)}"
           + (f" (mesh normals {normal:.1f} deg off)" if normal is not None else "") + f"; report {result['paths']['md']}")
     return 0
@@ -396,6 +414,20 @@ def build_parser() -> argparse.ArgumentParser:
     detect.add_argument("-o", "--output", required=True, help="hand pose JSON (for ddfho reconstruct --hand)")
     detect.add_argument("--overlay", metavar="PNG", help="also draw the fitted hand over the photo")
     detect.set_defaults(func=_cmd_hand_detect)
+    tk = hand_sub.add_parser("train-keypoints", help="train the hand keypoint network on renders (docs/handpose.md)")
+    tk.add_argument("--data", required=True, help="dataset folder written by ddfho synth (its 'train' samples)")
+    tk.add_argument("--out", required=True, help="run folder (last.pt, best.pt, log.jsonl); an existing run resumes")
+    tk.add_argument("--steps", type=int, default=20000, help="total optimiser steps (0: only --export)")
+    tk.add_argument("--batch", type=int, default=32)
+    tk.add_argument("--lr", type=float, default=1e-3)
+    tk.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    tk.add_argument("--val-every", type=int, default=1000, help="validate on the 'val' samples every N steps")
+    tk.add_argument("--no-init", action="store_true", help="random trunk instead of the shipped DDF model's encoder")
+    tk.add_argument("--export", metavar="PT", help="then write the best weights (float16) here, e.g. "
+                                                    "core/ddfho/models/hand_keypoints.pt")
+    tk.add_argument("--data-command", help="the command that rendered --data (kept in the weights' record)")
+    tk.add_argument("--quiet", action="store_true")
+    tk.set_defaults(func=_cmd_hand_train_keypoints)
 
     synth = sub.add_parser("synth", help="render a synthetic ObMan-like dataset with Blender (resumable)",
                            description="Render samples 0..N-1 into --out; rerun the same command to resume. "
@@ -458,6 +490,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:1 ...")
     tr.add_argument("--data-kind", default="auto", choices=("auto", "synthetic", "obman", "ho3d", "mow"))
     tr.add_argument("--max-steps", type=int, help="stop after this many steps (overrides the config)")
+    tr.add_argument("--init", metavar="CHECKPOINT", help="warm start: begin from this checkpoint's weights "
+                    "(same model config; e.g. core/ddfho/models/default.pt); optimiser and step start afresh")
     tr.add_argument("--set", action="append", default=[], metavar="SECTION.OPTION=VALUE",
                     help="override a config value, e.g. --set model.kind=sdf (the SDF baseline) or --set model.rfa=false")
     tr.add_argument("--mano", metavar="PKL", help="MANO_RIGHT.pkl for datasets with MANO poses")
@@ -470,6 +504,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--split", default="test", choices=("train", "val", "test"))
     ev.add_argument("--pose-noise", type=float, default=0.0, metavar="SIGMA",
                     help="Gaussian noise (radians) added to the input hand pose")
+    ev.add_argument("--hand", default="true", choices=("true", "detected"),
+                    help="input hand pose: the sample's true one (default), or the one detected and fitted in its "
+                         "photo as `ddfho hand detect` does (samples without a hand found count as empty predictions)")
     ev.add_argument("--out", metavar="DIR", help="report folder (default: next to the run)")
     ev.add_argument("--limit", type=int, help="evaluate only the first N samples")
     ev.add_argument("--quality", default=DEFAULT_QUALITY, choices=QUALITIES)

@@ -162,8 +162,10 @@ def lr_factor(step: int, total: int, schedule: str = "constant", warmup: int = 0
 # ----------------------------------------------------------------------------- the run
 class Trainer:
     def __init__(self, cfg: Config, data_dir: str | Path, out_dir: str | Path, *, resume: bool = False,
-                 device: str = "auto", progress: bool = True, data_kind: str = "auto", hand=None):
+                 device: str = "auto", progress: bool = True, data_kind: str = "auto", hand=None,
+                 init: str | Path | None = None):
         self.cfg = cfg
+        self.init = init
         self.out = Path(out_dir)
         self.device = pick_device(device)
         self.dist = _setup_distributed(self.device)
@@ -216,6 +218,8 @@ class Trainer:
             if self.val_set is not None and len(self.val_set) == 0:
                 self.val_set = None
         self.model = build_model(cfg).to(self.device)
+        if self.init is not None and self.resume_data is None:
+            self._warm_start(Path(self.init))
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
         self.amp = cfg.train.amp and self.device.type == "cuda"
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp)
@@ -246,6 +250,12 @@ class Trainer:
         total = cfg.train.epochs * self.steps_per_epoch
         self.total_steps = min(total, cfg.train.max_steps) if cfg.train.max_steps else total
 
+    def _warm_start(self, path: Path) -> None:
+        """Start from the weights of checkpoint ``path`` (an exported model, float16 or not, or a
+        run's checkpoint) whose parameters fit this model; the optimiser, step and schedule
+        start afresh. Settings that change no parameter (e.g. ``model.rfa_segment``) may differ."""
+        load_weights(self.model, read_checkpoint(path), path)  # copies into the float32 parameters
+
     # ------------------------------------------------------------------ logging
     def _csv_rows_until(self, step: int) -> None:
         """On resume, drop rows logged after the checkpoint (they will be redone)."""
@@ -275,6 +285,8 @@ class Trainer:
         if not self.dist.main:
             return
         extra = {"best": self.best, "weights": weights}
+        if self.init is not None:
+            extra["init"] = str(self.init)
         if self.ema is not None:
             extra["ema"] = self.ema.state_dict()
 

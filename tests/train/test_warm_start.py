@@ -1,0 +1,42 @@
+"""Warm start (``ddfho train --init``): a new run begins from another checkpoint's weights,
+float16 exports included, and a checkpoint of another model is refused in one line."""
+
+import pytest
+import torch
+
+from ddfho.checkpoint import export_model, read_checkpoint
+from ddfho.errors import DdfhoError
+from ddfho.train import Trainer, train
+
+
+@pytest.mark.bpy  # the train_data fixture renders with Blender
+def test_a_warm_started_run_begins_from_the_exported_weights(train_data, test_cfg, tmp_path):
+    first = train(test_cfg, train_data, tmp_path / "a", progress=False)
+    exported = export_model(first["checkpoint"], tmp_path / "a16.pt")  # float16, as shipped
+    source = read_checkpoint(exported)["model"]
+    trainer = Trainer(test_cfg, train_data, tmp_path / "b", progress=False, init=exported)
+    try:
+        own = trainer.model.state_dict()
+        for k, v in source.items():
+            assert own[k].dtype == torch.float32 or not v.is_floating_point()
+            torch.testing.assert_close(own[k], v.to(own[k].dtype), rtol=0, atol=0)
+        assert trainer.step == 0  # the run itself starts afresh
+    finally:
+        trainer.release()
+    result = trainer.run()
+    assert read_checkpoint(result["checkpoint"])["extra"]["init"] == str(exported)
+    # a fresh run without --init starts from other (random) weights
+    cold = Trainer(test_cfg, train_data, tmp_path / "c", progress=False)
+    try:
+        assert any(not torch.equal(cold.model.state_dict()[k], source[k].float())
+                   for k in source if source[k].is_floating_point())
+    finally:
+        cold.release()
+
+
+@pytest.mark.bpy
+def test_warm_start_from_another_model_is_refused(train_data, test_cfg, tmp_path):
+    first = train(test_cfg, train_data, tmp_path / "a", progress=False)
+    test_cfg.model.mlp_width = test_cfg.model.mlp_width * 2
+    with pytest.raises(DdfhoError, match="does not fit this model"):
+        Trainer(test_cfg, train_data, tmp_path / "b", progress=False, init=first["checkpoint"])
