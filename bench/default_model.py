@@ -1,16 +1,22 @@
-"""The default model's whole recipe, resumable: render the dataset, train DDF-HO and
-the SDF baseline on the same data with the same budget, evaluate both (and DDF-HO
-under hand-pose noise), compare, and export DDF-HO as the shipped default model.
+"""The default model's whole recipe, resumable: render the dataset, add the training ray
+kinds, train DDF-HO and the SDF baseline on the same data with the same budget,
+calibrate DDF-HO's visibility threshold on val, evaluate both (and DDF-HO under
+hand-pose noise), train and evaluate the ablations, compare, and export DDF-HO as the
+shipped default model only when it beats the shipped one on val.
 
-    .venv/bin/python bench/default_model.py [--steps 1400] [--quality draft] [--only STAGE ...]
+    .venv/bin/python bench/default_model.py [--steps 28000] [--quality draft] [--only STAGE ...]
 
 Every stage is a ddfho command that resumes when rerun, so running this again (in a
 later session) goes on where the last run stopped; finished stages are skipped.  The
 commands are printed as they run and recorded in RUNS/recipe.json for
-docs/BENCHMARKS.md.  Stages: data, train-ddf, train-sdf, eval-ddf, eval-sdf,
-eval-noise, compare, export, examples.  The two trainings run side by side, one torch
-thread each, and so do the two evaluations; a longer --steps resumes both trainings
-(the learning rate is constant).
+docs/BENCHMARKS.md.  Stages: data, rays, train-ddf, train-sdf, calibrate, eval-ddf,
+eval-sdf, eval-noise, ablations, compare, export, examples.  Trainings run two side by
+side, one torch thread each, and so do evaluations.  The budget (``--steps``) is fixed
+for a run: the learning rate decays over it (configs/cpu.yaml).
+
+When ``runs/`` was lost but ``data/`` is re-rendered (bit-identical), the DDF-HO run
+starts again from the shipped model's weights (``ddfho train --init``) if that model
+was exported by this recipe from the same data command; RUNS/recipe.json says so.
 """
 
 from __future__ import annotations
@@ -26,7 +32,12 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DDFHO = [str(Path(sys.executable).parent / "ddfho")]
-STAGES = ("data", "train-ddf", "train-sdf", "eval-ddf", "eval-sdf", "eval-noise", "compare", "export", "examples")
+STAGES = ("data", "rays", "train-ddf", "train-sdf", "calibrate", "eval-ddf", "eval-sdf", "eval-noise", "ablations",
+          "compare", "export", "examples")
+SHIPPED = ROOT / "core" / "ddfho" / "models" / "default.pt"
+#: The paper's ablations (its Table 4 rows), each a model trained at the shorter budget.
+ABLATIONS = {"full": [], "no-rfa": ["model.rfa=false"], "no-ihf": ["model.ihf=false"],
+             "no-sym": ["loss.symmetry=false"]}
 #: One shipped example per category: the first test-split sample whose object is at
 #: least 80 % visible (a rule, so the examples are not picked by how well they come out).
 EXAMPLE_CATEGORIES = ("bottle", "can", "camera", "knife")
@@ -87,15 +98,62 @@ def _eval_dir(run: Path, name: str = "eval-test") -> Path:
     return run / f"{name}-step{_steps_done(run)}"
 
 
+def _calibrated(run: Path) -> Path:
+    """The run's last.pt with its val-calibrated threshold (written by the calibrate stage)."""
+    return run / "checkpoints" / f"calibrated-step{_steps_done(run)}.pt"  # beside last.pt: export reads metrics.csv
+
+
+def _val_f5(checkpoint: Path) -> float:
+    """Mean points F@5mm on val at the checkpoint's calibrated draft threshold."""
+    from ddfho.checkpoint import read_checkpoint
+
+    cal = read_checkpoint(checkpoint)["extra"]["calibration"]
+    t = cal["visibility_threshold"]["draft"]
+    table = cal["tables"]["draft"]
+    return float(next(v["f@5mm"] for k, v in table.items() if abs(float(k) - float(t)) < 1e-9))
+
+
+def _calibrate_cmd(ckpt: Path, data: Path, out: Path, limit: int) -> list[str]:
+    return [*DDFHO, "calibrate", "--checkpoint", str(ckpt), "--data", str(data), "--split", "val", "--limit",
+            str(limit), "--quality", "draft", "-o", str(out), "--work", str(out.parent / f"work-{out.stem}"), "--quiet"]
+
+
+def _warm_start_source(data_command: str) -> Path | None:
+    """The shipped model, if this recipe exported it from the same data command."""
+    if not SHIPPED.is_file():
+        return None
+    from ddfho.checkpoint import read_checkpoint
+
+    info = (read_checkpoint(SHIPPED).get("extra") or {}).get("exported") or {}
+    return SHIPPED if info.get("data") == data_command and "default_model.py" in info.get("recipe", "") else None
+
+
+def _train_cmd(cfg: str, data: Path, run: Path, steps: int, sets: list[str], init: Path | None = None) -> list[str]:
+    done = _steps_done(run)
+    cmd = [*DDFHO, "train", "--config", cfg, "--data", str(data), "--out", str(run), "--max-steps", str(steps),
+           "--set", "train.epochs=100000", "--quiet"]  # the steps, not epochs, are the budget
+    for s in sets:
+        cmd += ["--set", s]
+    if done:
+        cmd.append("--resume")
+    elif init is not None:
+        cmd += ["--init", str(init)]
+    return cmd
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", default="data/synth4k")
-    p.add_argument("--num", type=int, default=4400, help="samples (10 %% land in the test split)")
+    p.add_argument("--data", default="data/synth8k")
+    p.add_argument("--num", type=int, default=8800, help="samples (10 %% land in the test split, 10 %% in val)")
     p.add_argument("--runs", default="runs")
     p.add_argument("--machine", default="2-core CPU VM, no GPU", help="recorded in the exported model")
-    p.add_argument("--steps", type=int, default=1400, help="training steps of each method (the same budget)")
+    p.add_argument("--steps", type=int, default=28000,
+                   help="training steps of DDF-HO and of the SDF baseline (the same budget; 28,000 x batch 8 = 224K samples)")
+    p.add_argument("--ablation-steps", type=int, default=7000, help="steps of each ablation (5x the old default's samples)")
     p.add_argument("--quality", default="draft", help="evaluation quality")
+    p.add_argument("--val-limit", type=int, default=64, help="val samples the threshold is calibrated on")
     p.add_argument("--noise-limit", type=int, default=100, help="test samples of each pose-noise evaluation")
+    p.add_argument("--ablation-limit", type=int, default=200, help="test samples of each ablation's evaluation")
     p.add_argument("--only", nargs="+", choices=STAGES, help="run only these stages")
     args = p.parse_args(argv)
     data, runs = ROOT / args.data, ROOT / args.runs
@@ -104,56 +162,100 @@ def main(argv=None) -> int:
     log: dict = {}  # this run's entries, merged into the record at the end (another stage may run beside it)
     stages = args.only or STAGES
     cfg = str(ROOT / "configs" / "cpu.yaml")
-    methods = {"ddf": [], "sdf": ["--set", "model.kind=sdf"]}
+    data_command = f"ddfho synth --out {args.data} --num {args.num} --seed 0"
+    methods = {"ddf": [], "sdf": ["model.kind=sdf"]}
+    ddf, sdf = runs / "long-ddf", runs / "long-sdf"
     try:
         if "data" in stages:
             _run([*DDFHO, "synth", "--out", str(data), "--num", str(args.num), "--seed", "0", "--workers", "2",
                   "--quiet"], log, "data")
+        if "rays" in stages:  # the near-miss and test-like kinds configs/cpu.yaml trains on
+            _run([*DDFHO, "rays", str(data), "--split", "train", "--split", "val", "--quiet"], log, "rays")
         trains = []
-        for kind, extra in methods.items():
-            run, done = runs / f"cpu-{kind}", _steps_done(runs / f"cpu-{kind}")
-            if f"train-{kind}" in stages and done < args.steps:
-                trains.append(([*DDFHO, "train", "--config", cfg, *extra, "--data", str(data), "--out", str(run),
-                                "--max-steps", str(args.steps), "--quiet", *(["--resume"] if done else [])],
-                               f"train-{kind}"))
+        for kind, sets in methods.items():
+            run = runs / f"long-{kind}"
+            if f"train-{kind}" in stages and _steps_done(run) < args.steps:
+                init = _warm_start_source(data_command) if kind == "ddf" and not _steps_done(run) else None
+                if init is not None:
+                    log.setdefault("warm-start", []).append(
+                        {"run": str(run), "from": str(init.relative_to(ROOT)),
+                         "why": f"{run} had no checkpoint; the shipped model was exported by this recipe from the same data"})
+                trains.append((_train_cmd(cfg, data, run, args.steps, sets, init), f"train-{kind}"))
         if trains:
             _run_together(trains, log)
+        if "calibrate" in stages:
+            jobs = [(_calibrate_cmd(ddf / "checkpoints" / "last.pt", data, _calibrated(ddf), args.val_limit), "calibrate")]
+            shipped_cal = runs / "shipped-calibrated.pt"  # the shipped model on the same val samples
+            jobs.append((_calibrate_cmd(SHIPPED, data, shipped_cal, args.val_limit), "calibrate-shipped"))
+            jobs = [j for j, out in zip(jobs, (_calibrated(ddf), shipped_cal)) if not out.is_file()]
+            if jobs:
+                _run_together(jobs, log)
         evals = []  # named after the checkpoints the trainings just left
-        for kind in methods:
-            run = runs / f"cpu-{kind}"
-            out = _eval_dir(run)
+        for kind, ckpt in (("ddf", _calibrated(ddf)), ("sdf", sdf / "checkpoints" / "last.pt")):
+            out = _eval_dir(runs / f"long-{kind}")
             if f"eval-{kind}" in stages and not (out / "report.json").is_file():
-                evals.append(([*DDFHO, "evaluate", "--checkpoint", str(run / "checkpoints" / "last.pt"), "--data",
-                               str(data), "--split", "test", "--quality", args.quality, "--out", str(out), "--quiet"],
-                              f"eval-{kind}"))
+                evals.append(([*DDFHO, "evaluate", "--checkpoint", str(ckpt), "--data", str(data), "--split", "test",
+                               "--quality", args.quality, "--out", str(out), "--quiet"], f"eval-{kind}"))
         if evals:
             _run_together(evals, log)
-        ddf = runs / "cpu-ddf"
         if "eval-noise" in stages:
             noisy = []
             for sigma in ("0.1", "0.5"):
                 out = _eval_dir(ddf, f"eval-test-noise{sigma}")
                 if not (out / "report.json").is_file():
-                    noisy.append(([*DDFHO, "evaluate", "--checkpoint", str(ddf / "checkpoints" / "last.pt"), "--data",
-                                   str(data), "--split", "test", "--quality", args.quality, "--pose-noise", sigma,
+                    noisy.append(([*DDFHO, "evaluate", "--checkpoint", str(_calibrated(ddf)), "--data", str(data),
+                                   "--split", "test", "--quality", args.quality, "--pose-noise", sigma,
                                    "--limit", str(args.noise_limit), "--out", str(out), "--quiet"], "eval-noise"))
             if noisy:
                 _run_together(noisy, log)
+        if "ablations" in stages:
+            names = list(ABLATIONS)
+            for i in range(0, len(names), 2):
+                pair = [(_train_cmd(cfg, data, runs / f"abl-{n}", args.ablation_steps, ABLATIONS[n]), f"ablation-{n}")
+                        for n in names[i:i + 2] if _steps_done(runs / f"abl-{n}") < args.ablation_steps]
+                if pair:
+                    _run_together(pair, log)
+            cals = [(_calibrate_cmd(runs / f"abl-{n}" / "checkpoints" / "last.pt", data, _calibrated(runs / f"abl-{n}"),
+                                    args.val_limit // 2), f"ablation-calibrate-{n}")
+                    for n in names if not _calibrated(runs / f"abl-{n}").is_file()]
+            for i in range(0, len(cals), 2):
+                _run_together(cals[i:i + 2], log)
+            ev = [([*DDFHO, "evaluate", "--checkpoint", str(_calibrated(runs / f"abl-{n}")), "--data", str(data),
+                    "--split", "test", "--quality", args.quality, "--limit", str(args.ablation_limit), "--out",
+                    str(_eval_dir(runs / f"abl-{n}")), "--quiet"], f"ablation-eval-{n}")
+                  for n in names if not (_eval_dir(runs / f"abl-{n}") / "report.json").is_file()]
+            for i in range(0, len(ev), 2):
+                _run_together(ev[i:i + 2], log)
         if "compare" in stages:
             ddf_eval = _eval_dir(ddf)
             _run([sys.executable, str(ROOT / "bench" / "compare.py"),
                   "--report", f"DDF-HO points={ddf_eval}#DDF-HO (DDF points)", "--report", f"DDF-HO mesh={ddf_eval}",
-                  "--report", f"SDF baseline={_eval_dir(runs / 'cpu-sdf')}", "--markdown", str(runs / "compare.md"),
+                  "--report", f"SDF baseline={_eval_dir(sdf)}", "--markdown", str(runs / "compare.md"),
                   "-o", str(ROOT / "docs" / "images" / "ddf_vs_sdf.png")], log, "compare")
+            if all((_eval_dir(runs / f"abl-{n}") / "report.json").is_file() for n in ABLATIONS):
+                _run([sys.executable, str(ROOT / "bench" / "compare.py"),
+                      *[a for n in ABLATIONS for a in ("--report", f"{n} points={_eval_dir(runs / f'abl-{n}')}#DDF-HO (DDF points)")],
+                      "--markdown", str(runs / "ablations.md")], log, "compare-ablations")
         if "export" in stages:
             steps = _steps_done(ddf)
-            _run([*DDFHO, "model", "export", "--checkpoint", str(ddf / "checkpoints" / "last.pt"), "-o",
-                  str(ROOT / "core" / "ddfho" / "models" / "default.pt"),
-                  "--info", f"command=ddfho train --config configs/cpu.yaml --data {args.data} --out runs/cpu-ddf "
-                            f"--max-steps {steps}",
-                  "--info", f"data=ddfho synth --out {args.data} --num {args.num} --seed 0",
-                  "--info", f"recipe=bench/default_model.py --steps {steps}",
-                  "--info", f"machine={args.machine}"], log, "export")
+            new, old = _val_f5(_calibrated(ddf)), _val_f5(runs / "shipped-calibrated.pt")
+            verdict = {"val_points_f5": {"new": round(new, 4), "shipped": round(old, 4)}, "steps": steps}
+            if new <= old:
+                verdict["exported"] = False
+                print(f"[export] not exported: val points F@5mm {new:.3f} does not beat the shipped model's {old:.3f}")
+            else:
+                from ddfho.checkpoint import read_checkpoint
+
+                batch = int(read_checkpoint(_calibrated(ddf))["config"]["train"]["batch_size"])
+                _run([*DDFHO, "model", "export", "--checkpoint", str(_calibrated(ddf)), "-o", str(SHIPPED),
+                      "--info", f"command=ddfho train --config configs/cpu.yaml --data {args.data} --out runs/long-ddf "
+                                f"--max-steps {args.steps}",
+                      "--info", f"data={data_command}",
+                      "--info", f"samples_seen={steps * batch}",
+                      "--info", f"recipe=bench/default_model.py --steps {args.steps}",
+                      "--info", f"machine={args.machine}"], log, "export")
+                verdict["exported"] = True
+            log.setdefault("export-decision", []).append(verdict)
         if "examples" in stages:
             log.setdefault("examples", []).extend(export_examples(data))
     finally:
