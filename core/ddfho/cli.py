@@ -72,7 +72,8 @@ def _cmd_hand_train_keypoints(args: argparse.Namespace) -> int:
 
     if args.steps > 0:
         last = train(args.data, args.out, steps=args.steps, batch=args.batch, lr=args.lr, threads=args.threads,
-                     init=None if args.no_init else "default", val_every=args.val_every, progress=not args.quiet)
+                     init=None if args.no_init else "default", val_every=args.val_every, progress=not args.quiet,
+                     minutes=args.minutes)
         print(f"trained keypoint net: {last}")
     if args.export:
         path = export_weights(args.out, args.export, data_command=args.data_command or f"data: {args.data}")
@@ -253,8 +254,11 @@ def _cmd_model_info(args: argparse.Namespace) -> int:
     print(f"{path} ({path.stat().st_size / 1e6:.1f} MB)")
     print(f"  model: {cfg['model']['kind']}, {cfg['model']['encoder']}, {n_params / 1e6:.2f}M parameters, "
           f"{cfg['data']['image_size']}x{cfg['data']['image_size']} crops (config '{cfg.get('name', '?')}')")
-    print(f"  trained: step {data['step']}, epoch {data['epoch']}")
-    for key, value in data.get("extra", {}).get("exported", {}).items():
+    exported = data.get("extra", {}).get("exported", {})
+    seen = exported.get("samples_seen") or data["step"] * int(cfg["train"]["batch_size"])
+    print(f"  trained: step {data['step']}, epoch {data['epoch']}, {int(seen):,} samples seen"
+          + ("" if "samples_seen" in exported else " (steps x batch size, one process)"))
+    for key, value in exported.items():
         print(f"  {key}: {value}")
     if cfg["model"]["kind"] == "ddf":
         print(f"  visibility threshold: {_threshold_line(data.get('extra'))}")
@@ -418,6 +422,8 @@ def build_parser() -> argparse.ArgumentParser:
     tk.add_argument("--data", required=True, help="dataset folder written by ddfho synth (its 'train' samples)")
     tk.add_argument("--out", required=True, help="run folder (last.pt, best.pt, log.jsonl); an existing run resumes")
     tk.add_argument("--steps", type=int, default=20000, help="total optimiser steps (0: only --export)")
+    tk.add_argument("--minutes", type=float, help="also end after this much training wall time (the learning "
+                                                   "rate schedule follows whichever limit comes first)")
     tk.add_argument("--batch", type=int, default=32)
     tk.add_argument("--lr", type=float, default=1e-3)
     tk.add_argument("--threads", type=int, default=2, help="torch CPU threads")

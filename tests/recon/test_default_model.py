@@ -85,3 +85,4 @@ def test_model_info_tells_how_the_default_model_was_trained(capsys):
     assert "default.pt" in out and "model: ddf, resnet18" in out
     assert "command: ddfho train --config configs/cpu.yaml" in out
     assert "data: ddfho synth" in out and "train_seconds:" in out
+    assert "samples seen" in out  # the campaign's budget is stated in samples seen
