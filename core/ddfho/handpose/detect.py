@@ -7,14 +7,23 @@ its landmark stage works on a crop centred on the hand at about the right scale.
 2. ``crop search`` (when 1 finds nothing): square windows at several scales over the
    photo, each resized to :data:`CROP_SIZE` pixels; the best-scoring hand wins;
 3. ``hand box`` (when the user gives a rough box, tried first): square crops around
-   the box at a few margins.
+   the box at a few margins;
+4. ``keypoint net`` (when MediaPipe finds nothing): ddfho's own keypoint network
+   (:mod:`~ddfho.handpose.keypoint_net`, trained on our renders) on the whole photo
+   (or around the hand box), then on crops re-centred on its keypoints; its hand counts
+   when its presence score reaches :data:`NET_MIN_SCORE`.
 
 A crop-search hand counts only when a crop re-centred on it finds the same landmarks
 again (``_confirm``); the most confident few of each scale are tried.
 
 Whatever other stage finds the hand, a final ``recentre`` pass crops around the found
 landmarks (twice their extent) and keeps that result when it finds the hand again:
-the landmark model is most accurate on such a crop.
+the landmark model is most accurate on such a crop.  Then, with :data:`NET_REFINES`, the
+keypoint net is run around MediaPipe's hand and, when it is sure of a hand there
+(presence at least :data:`NET_MIN_SCORE`) and its keypoints lie within
+:data:`NET_AGREE` hand sizes of MediaPipe's, its 2-D and 3-D keypoints replace
+MediaPipe's (the stage keeps its name; ``notes`` say so): on our renders they are the
+more accurate (docs/handpose.md).
 """
 
 from __future__ import annotations
@@ -27,7 +36,7 @@ from PIL import Image
 from ddfho.errors import DdfhoError
 from ddfho.handpose.landmarker import Landmarker, RawHand
 
-STAGES = ("hand box", "whole image", "crop search")
+STAGES = ("hand box", "whole image", "crop search", "keypoint net")
 
 #: Side (pixels) every crop is resized to before the landmarker sees it.
 CROP_SIZE = 256
@@ -44,6 +53,16 @@ CONFIRM_TOLERANCE = 0.15
 CONFIRM_CROPS = (2.0, 1.5, 2.6)  # re-centred crop sides, in landmark extents
 #: A photo whose pixel values have less spread than this (0-255 scale) is blank.
 BLANK_STD = 2.0
+#: The keypoint net's hand counts from this presence probability on.
+NET_MIN_SCORE = 0.5
+#: Whether the keypoint net replaces MediaPipe's keypoints of a hand it agrees on.
+NET_REFINES = True
+#: Largest mean distance (share of MediaPipe's hand size) between the two detectors'
+#: keypoints for the net's to replace MediaPipe's.
+NET_AGREE = 0.35
+#: Weight of the fit's root-relative 3-D term with the net's 3-D keypoints
+#: (:func:`ddfho.handpose.fit.fit_hand` ``weight_3d``; MediaPipe's get the fit's default, 0).
+NET_WEIGHT_3D = 0.3
 
 
 @dataclass
@@ -55,7 +74,10 @@ class Detection:
     side: "right" | "left" as seen; score: the detector's confidence in [0, 1].
     stage: which stage of :data:`STAGES` found it; crop: the crop (x0, y0, x1, y1)
     the landmarks came from, in photo pixels (the whole photo for "whole image").
-    tried: how many landmarker calls it took.
+    tried: how many landmarker calls it took.  source: "mediapipe" or "keypoint net"
+    (whose keypoints these are; ``world`` is then wrist-relative, camera axes, metres).
+    weight_3d: the fit's weight of the 3-D term for these ``world`` points (None: the
+    fit's default).
     """
 
     keypoints_2d: np.ndarray
@@ -66,6 +88,8 @@ class Detection:
     crop: tuple[float, float, float, float]
     tried: int = 0
     notes: list[str] = field(default_factory=list)
+    source: str = "mediapipe"
+    weight_3d: float | None = None
 
     @property
     def size_px(self) -> float:
@@ -111,10 +135,25 @@ def _in_crop(hand: RawHand, box) -> RawHand:
 
 
 class HandDetector:
-    """The chain of :data:`STAGES`; ``detect(image, side=None, hand_box=None)``."""
+    """The chain of :data:`STAGES`; ``detect(image, side=None, hand_box=None, K=None)``.
 
-    def __init__(self, landmarker: Landmarker | None = None):
+    keypoint_net: a :class:`~ddfho.handpose.keypoint_net.KeypointPredictor`; None loads
+    the shipped weights when first needed (left out when the file is not installed; a
+    damaged file is an error); False leaves the keypoint net out (MediaPipe only).
+    """
+
+    def __init__(self, landmarker: Landmarker | None = None, keypoint_net=None):
         self.landmarker = landmarker or Landmarker()
+        self._net = keypoint_net
+
+    @property
+    def keypoint_net(self):
+        """The keypoint predictor, or None when left out."""
+        if self._net is None:
+            from ddfho.handpose.keypoint_net import DEFAULT_WEIGHTS, KeypointPredictor
+
+            self._net = KeypointPredictor() if DEFAULT_WEIGHTS.is_file() else False
+        return self._net or None
 
     def _run(self, image, box, side, stage, small: bool = False) -> tuple[Detection | None, int]:
         """The most confident hand (of ``side``) in ``box`` (None: the whole image);
@@ -132,9 +171,11 @@ class HandDetector:
             return None, 1
         return as_det(max(hands, key=lambda h: h.score)), 1
 
-    def detect(self, image: np.ndarray, side: str | None = None, hand_box=None) -> Detection:
+    def detect(self, image: np.ndarray, side: str | None = None, hand_box=None, K=None) -> Detection:
         """The most confident hand of ``side`` (None: either) in an (H, W, 3) uint8 photo.
 
+        K: the photo's (3, 3) intrinsics, for the keypoint net's 3-D keypoints (default:
+        the default field of view of :mod:`~ddfho.handpose.intrinsics`).
         Raises DdfhoError when the photo is blank, no hand is found, or the hand is
         smaller than :data:`MIN_HAND_PX`.
         """
@@ -165,13 +206,44 @@ class HandDetector:
         if tiny is not None:
             raise DdfhoError(f"the only hand found is {tiny.size_px:.0f} px across; at least {MIN_HAND_PX:.0f} px "
                              "are needed for its pose: use a photo where the hand is larger, or crop it")
+        K = _guess_K(image) if K is None else np.asarray(K, dtype=np.float64)
+        if found is None and self.keypoint_net is not None:
+            found = self._net_hand(image, K, side or "right", hand_box)
+            if found is not None:
+                found.tried = tried
+                return found
         if found is None:
             which = f"{side} hand" if side else "hand"
             hint = "" if hand_box is not None else " or give a rough box around it (--hand-box x0,y0,x1,y1)"
             raise DdfhoError(f"no {which} found in the photo (tried {tried} crops); check the photo shows the "
                              f"{which}{' (or change --side)' if side else ''}{hint}")
         found.tried = tried
-        return found if found.stage == "crop search" else self._recentre(image, found)
+        found = found if found.stage == "crop search" else self._recentre(image, found)
+        return self._refine(image, K, found) if NET_REFINES and self.keypoint_net is not None else found
+
+    def _net_hand(self, image, K, side, box) -> Detection | None:
+        """Stage "keypoint net": its hand when sure (presence) and large enough, else None."""
+        hand = self.keypoint_net.predict(image, K, side=side, start=box)
+        det = Detection(hand.keypoints_2d, hand.keypoints_3d, side, hand.score, "keypoint net", hand.crop,
+                        source="keypoint net", weight_3d=NET_WEIGHT_3D)
+        if hand.score < NET_MIN_SCORE or det.size_px < MIN_HAND_PX:
+            return None
+        return det
+
+    def _refine(self, image, K, found: Detection) -> Detection:
+        """MediaPipe's hand with the keypoint net's keypoints when the net agrees (module docstring)."""
+        lo, hi = found.keypoints_2d.min(0), found.keypoints_2d.max(0)
+        hand = self.keypoint_net.predict(image, K, side=found.side, start=(*(lo + 0.5), *(hi + 0.5)))
+        gap = float(np.linalg.norm(hand.keypoints_2d - found.keypoints_2d, axis=1).mean())
+        if hand.score < NET_MIN_SCORE or gap > NET_AGREE * found.size_px:
+            found.notes.append(f"the keypoint net disagreed (presence {hand.score:.2f}, {gap:.0f} px from MediaPipe's "
+                               "landmarks); kept MediaPipe's")
+            return found
+        found.notes.append(f"keypoints from the keypoint net (presence {hand.score:.2f}, {gap:.0f} px from "
+                           "MediaPipe's landmarks)")
+        found.keypoints_2d, found.world, found.crop = hand.keypoints_2d, hand.keypoints_3d, hand.crop
+        found.source, found.weight_3d = "keypoint net", NET_WEIGHT_3D
+        return found
 
     def _search(self, image, side) -> tuple[Detection | None, int]:
         """Windows of each scale, largest first; a scale's hands, most confident first,
@@ -234,3 +306,13 @@ class HandDetector:
             return found
         again.tried = found.tried
         return again
+
+
+def _guess_K(image: np.ndarray) -> np.ndarray:
+    """K of a photo of unknown camera: the default field of view (:mod:`~ddfho.handpose.intrinsics`)."""
+    import math
+
+    from ddfho.handpose.intrinsics import DEFAULT_FOV_DEG, k_from_focal
+
+    h, w = image.shape[:2]
+    return k_from_focal((max(w, h) / 2) / math.tan(math.radians(DEFAULT_FOV_DEG) / 2), w, h)

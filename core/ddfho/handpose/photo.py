@@ -38,8 +38,9 @@ def pose_record(image: np.ndarray, K: np.ndarray, side: str | None = None, hand_
 
     if side not in (None, "right", "left"):
         raise DdfhoError(f"side must be 'right' or 'left', got {side!r}")
-    det = (detector or HandDetector()).detect(image, side=side, hand_box=hand_box)
-    fit = fit_hand(det.keypoints_2d, K, world=det.world, side=det.side, hand=hand)
+    det = (detector or HandDetector()).detect(image, side=side, hand_box=hand_box, K=K)
+    extra = {} if det.weight_3d is None else {"weight_3d": det.weight_3d}
+    fit = fit_hand(det.keypoints_2d, K, world=det.world, side=det.side, hand=hand, **extra)
     r = lambda a: [float(x) for x in np.asarray(a).reshape(-1)]  # noqa: E731
     return {
         "side": fit.side,
@@ -52,6 +53,7 @@ def pose_record(image: np.ndarray, K: np.ndarray, side: str | None = None, hand_
         "K": [r(row) for row in np.asarray(K, dtype=np.float64)],
         "detector": {
             "stage": det.stage,
+            "keypoints_from": det.source,
             "crop": r(det.crop),
             "landmarker_calls": int(det.tried),
             "detected_keypoints_2d": [r(p) for p in det.keypoints_2d],
