@@ -9,6 +9,11 @@ surface (``normal_deg``, smoothness, :func:`ddfho.metrics.normal_angle`).  The m
 cut back where it enters the (observed) hand, as ``ddfho reconstruct`` does.  Writes
 ``report.json``,
 ``report.md`` and ``report.png`` (per-category bars) and a per-sample CSV.
+
+The model is given the true hand pose (``hand_source="true"``), optionally with
+``pose_noise``, or the pose detected and fitted in the photo (``"detected"``,
+:mod:`ddfho.evaluation_hand`: samples without a hand found count as empty predictions;
+the report adds the detection rate, each stage's share and the keypoint errors).
 """
 
 from __future__ import annotations
@@ -31,17 +36,21 @@ N_SURFACE = 12000
 def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, split: str = "test",
              pose_noise: float = 0.0, limit: int | None = None, quality: str = "normal", device: str = "cpu",
              progress: bool = True, data_kind: str = "auto", hand=None, seed: int = 0,
-             meshing: str = "fusion", every: int = 1) -> dict:
+             meshing: str = "fusion", every: int = 1, hand_source: str = "true", detector=None) -> dict:
     """Evaluate ``checkpoint`` on a split (module docstring); ``meshing``: "fusion" (the
     default) or "closing" (the earlier meshing, for comparison); ``every``: score only
-    every ``every``-th sample of the split (a documented subset, e.g. 4), then ``limit``."""
+    every ``every``-th sample of the split (a documented subset, e.g. 4), then ``limit``;
+    ``hand_source``: "true" or "detected" (:mod:`ddfho.evaluation_hand`), ``detector`` a
+    :class:`ddfho.handpose.detect.HandDetector` for "detected" (default: a new one)."""
     from ddfho.checkpoint import load_model
     from ddfho.data.factory import build_dataset
+    from ddfho.evaluation_hand import check_hand_source
     from ddfho.metrics import evaluate_points, normal_angle, sample_surface
     from ddfho.recon.hygiene import hand_mesh_normalised
     from ddfho.recon.reconstruct import Reconstructor
     from ddfho.reports import summarise, write_report
 
+    detected = check_hand_source(hand_source, pose_noise) == "detected"
     model, cfg = load_model(checkpoint, map_location=device)
     dataset = build_dataset(data_dir, split, cfg, train=False, kind=data_kind, hand=hand, pose_noise=pose_noise,
                             seed=seed)
@@ -60,8 +69,15 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
                      "checkpoint_mtime_ns": stat.st_mtime_ns, "data": str(Path(data_dir).resolve()),
                      "split": split, "quality": quality, "pose_noise": pose_noise, "seed": seed,
                      "meshing": meshing, "every": every}
+        if detected:  # only then: a true-pose run keeps its signature (and resumes) as before
+            signature["hand"] = "detected"
         partial = _Partial(out / PARTIAL_NAME, signature)
         rows = partial.rows()
+        hands = None
+        if detected and len(rows) < n:
+            from ddfho.evaluation_hand import DetectedHands
+
+            hands = DetectedHands(detector, hand=hand)  # a missing mediapipe stops here, before any sample
         bar = None
         if progress:
             from tqdm import tqdm
@@ -70,12 +86,20 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
                        dynamic_ncols=True)
         for i in indices[len(rows):n]:
             start = time.perf_counter()
-            item = dataset.get(i, extras=False)
+            if hands is None:
+                item = dataset.get(i, extras=False)
+                row = {"index": int(item["index"]), "category": dataset.category_name(i)}
+            else:  # the hand detected in the photo (None: none found) instead of the true one
+                rec = dataset.record(i)
+                observed, found = hands.observe(rec, dataset.builder.hand)
+                row = {"index": int(rec.index), "category": dataset.category_name(i), **found}
             gt_v, gt_f, cam_to_hand = dataset.ground_truth(i)
             gt = sample_surface(gt_v, gt_f, n=N_SURFACE, seed=i)
-            row = {"index": int(item["index"]), "category": dataset.category_name(i)}
             try:
-                r = recon(item, hand=hand_mesh_normalised(dataset.builder, dataset.observed_record(i)))
+                if hands is None:
+                    r = recon(item, hand=hand_mesh_normalised(dataset.builder, dataset.observed_record(i)))
+                else:
+                    r = _reconstruct_observed(recon, dataset.builder, observed, rec)
                 # through the camera frame into the true hand frame (equal to r.*_hand without pose noise)
                 pts = r.points_camera @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
                 mesh_v = r.vertices_camera @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
@@ -84,7 +108,7 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
                 on_points = evaluate_points(pts, gt)
                 on_mesh = evaluate_points(sample_surface(mesh_v, r.faces, n=N_SURFACE, seed=i), gt)
                 on_mesh["normal_deg"] = normal_angle(mesh_v, r.faces, gt_v, gt_f, n=N_SURFACE, seed=i)
-            except DdfhoError:  # no object found: scores of an empty prediction
+            except DdfhoError:  # no object (or no hand) found: scores of an empty prediction
                 on_points = on_mesh = evaluate_points(np.zeros((0, 3)), gt)
                 on_mesh = {**on_mesh, "normal_deg": None}  # no mesh: left out of the mean
             row.update({f"points_{k}": v for k, v in on_points.items()})
@@ -110,10 +134,48 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
                    for r in rows]
             results[source] = summarise(per)
         title = f"{name} on {Path(data_dir).name}/{split}" + (f", pose noise {pose_noise}" if pose_noise else "")
+        extra = extra_md = None
+        if detected:
+            from ddfho.evaluation_hand import detection_markdown, detection_summary
+
+            title += ", detected hand pose"
+            extra = {"hand_detection": detection_summary(rows)}
+            extra_md = detection_markdown(extra["hand_detection"])
+            found = [r for r in rows if r.get("hand_found")]
+            if found:  # for reading only: the scores of the samples whose hand was found
+                extra["hand_detection"]["found_only"] = {
+                    source: summarise([{"category": r["category"], **{k[len(source) + 1:]: v for k, v in r.items()
+                                                                     if k.startswith(source + "_")}}
+                                       for r in found])["overall"] for source in ("mesh", "points")}
         paths = write_report(out, results["mesh"], title=title, name=name,
-                             methods={f"{name} (DDF points)": results["points"]} if cfg.model.kind == "ddf" else None)
+                             methods={f"{name} (DDF points)": results["points"]} if cfg.model.kind == "ddf" else None,
+                             extra=extra, extra_md=extra_md)
         partial.remove()
-        return {"summary": results, "paths": {k: str(v) for k, v in paths.items()}, "samples": n}
+        result = {"summary": results, "paths": {k: str(v) for k, v in paths.items()}, "samples": n}
+        if extra:
+            result.update(extra)
+        return result
+
+
+def _reconstruct_observed(recon, builder, observed, true_record):
+    """Reconstruct from ``observed`` (the record with a detected hand; None: no hand was
+    found, which raises DdfhoError so the sample is scored as an empty prediction), the
+    result's camera frame made that of ``true_record``'s ground truth: the model sees a
+    left hand mirrored, and :meth:`ddfho.data.items.HandObjectDataset.ground_truth`
+    mirrors a left sample, so a detected side that differs from the true one is mirrored back."""
+    from dataclasses import replace as with_values
+
+    from ddfho.hand.mirror import mirror_faces, mirror_points
+    from ddfho.recon.hygiene import hand_mesh_normalised
+
+    if observed is None:
+        raise DdfhoError("no hand found in the photo")
+    item, _ = builder.inputs(observed)
+    r = recon(item, hand=hand_mesh_normalised(builder, observed))
+    if (observed.side == "left") != (true_record.side == "left"):
+        r = with_values(r, points_camera=mirror_points(r.points_camera), vertices_camera=mirror_points(r.vertices_camera),
+                        faces=mirror_faces(np.asarray(r.faces)))
+    return r
 
 
 #: Per-sample results of an unfinished evaluation, one JSON line each after a header

@@ -131,7 +131,7 @@ def compare_methods(summaries: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _markdown(summary: dict, title: str, name: str, methods: dict) -> str:
+def _markdown(summary: dict, title: str, name: str, methods: dict, extra_md: str | None = None) -> str:
     ov = summary["overall"]
     out = [f"# {title}", "", f"{summary['count']} samples. CD is the IHOI Chamfer distance "
            "(mean squared nearest-neighbour distance both ways, metres², hand frame) × 1e4, "
@@ -142,6 +142,8 @@ def _markdown(summary: dict, title: str, name: str, methods: dict) -> str:
     out += ["## Overall and per category", "", "| Split | F-5 ↑ | F-10 ↑ | CD x1e4 ↓ | Count |",
             "|---|---:|---:|---:|---:|", _row("**overall**", ov)]
     out += [_row(c, st) for c, st in summary["per_category"].items()]
+    if extra_md:
+        out += ["", extra_md.rstrip("\n")]
     out += ["", "## Methods", "", compare_methods({name: summary, **methods}).rstrip("\n"), ""]
     out += ["## Paper (ObMan test set, for reference)", "", "| Method | F-5 ↑ | F-10 ↑ | CD x1e4 ↓ |",
             "|---|---:|---:|---:|"]
@@ -225,11 +227,14 @@ def _jsonable(x):
 
 
 def write_report(out_dir: str | os.PathLike, summary: dict, title: str = "Evaluation",
-                 methods: dict | None = None, name: str = "ours") -> dict:
+                 methods: dict | None = None, name: str = "ours", extra: dict | None = None,
+                 extra_md: str | None = None) -> dict:
     """Write ``report.json``, ``report.md`` and ``report.png`` into ``out_dir``.
 
     ``summary`` is :func:`summarise` output for the method ``name``; ``methods``
     optionally maps other method names to their summaries (shown side by side).
+    ``extra``: more top-level entries of ``report.json`` (e.g. ``hand_detection``);
+    ``extra_md``: a Markdown section added to ``report.md`` after the overall table.
     Everything is rendered first, then each file is written atomically.  Returns
     ``{"json": Path, "md": Path, "png": Path}``.
     """
@@ -240,8 +245,12 @@ def write_report(out_dir: str | os.PathLike, summary: dict, title: str = "Evalua
         if not isinstance(s, dict) or "overall" not in s:
             raise DdfhoError(f"summary for '{n}' is not a summarise() result; call ddfho.reports.summarise first")
     payload = {"title": title, "name": name, "summary": summary, "methods": methods, "paper_obman": PAPER_OBMAN}
+    for key, value in (extra or {}).items():
+        if key in payload:
+            raise DdfhoError(f"report entry '{key}' is already part of every report; give the extra entry another name")
+        payload[key] = value
     js = json.dumps(_jsonable(payload), indent=2, allow_nan=False) + "\n"
-    md = _markdown(summary, title, name, methods)
+    md = _markdown(summary, title, name, methods, extra_md)
     png = render_chart({name: summary, **methods}, title)
     out = Path(out_dir)
     paths = {"json": out / "report.json", "md": out / "report.md", "png": out / "report.png"}
