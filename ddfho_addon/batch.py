@@ -11,12 +11,16 @@ inline or as a JSON file (paths relative to the manifest)::
     {"name": "mug", "image": "mug.png", "hand": "mug_hand.json", "camera": {"K": [[...]]}}
 
 or reads them from the open scene: ``"armature": "Hand"`` (pose from that armature)
-and ``"camera_object": "Camera"`` (default: the scene camera).  For every item the
-batch writes ``DIR/<name>.<format>`` (camera frame, OpenCV, metres, as ``ddfho
-reconstruct``); at the end ``DIR/results.blend`` (every result with its camera and
-posed hand, one collection per item) and ``DIR/report.json``.  A failed item is
-reported and the others go on; the exit code is 1 if any item failed, 2 for bad
-arguments.  The scene file itself is never overwritten.
+and ``"camera_object": "Camera"`` (default: the scene camera).  A line without a hand
+pose (no ``hand``, no ``armature``) has the hand detected in its image with the line's
+camera, as ``ddfho hand detect`` does (optional ``"side"``, default ``"right"``, the
+rig's hand, and ``"hand_box": [x0, y0, x1, y1]`` in pixels); the fitted pose is written
+to ``DIR/<name>_hand.json``, and a line whose image shows no hand fails with the
+one-line reason.  For every item the batch writes ``DIR/<name>.<format>`` (camera
+frame, OpenCV, metres, as ``ddfho reconstruct``); at the end ``DIR/results.blend``
+(every result with its camera and posed hand, one collection per item) and
+``DIR/report.json``.  A failed item is reported and the others go on; the exit code is
+1 if any item failed, 2 for bad arguments.  The scene file itself is never overwritten.
 """
 
 from __future__ import annotations
@@ -114,9 +118,33 @@ def _file_camera(K, size):
     return cam
 
 
-def item_inputs(item: dict, name: str, root: Path, scene, quality: str):
-    """(JobInputs, camera object to keep or None) for one manifest item; makes only an
-    unlinked camera data-block for file cameras."""
+def detection_request(item: dict, image: str, K) -> dict:
+    """The hand detection request (:mod:`ddfho.handpose.request`) of a line without a
+    hand pose: its image, the camera's K, ``side`` (default right: the hand rig's) and
+    an optional rough ``hand_box``."""
+    import numpy as np
+    from ddfho.errors import DdfhoError
+
+    side = item.get("side", "right")
+    if side not in ("right", "left"):
+        raise DdfhoError(f"the item's 'side' must be 'right' or 'left', got {side!r}")
+    box = item.get("hand_box")
+    if box is not None:
+        try:
+            box = [float(v) for v in box]
+        except (TypeError, ValueError):
+            box = []
+        if len(box) != 4 or not (box[2] > box[0] and box[3] > box[1]):
+            raise DdfhoError("the item's 'hand_box' must be [x0, y0, x1, y1] in pixels with x1 > x0 and y1 > y0")
+    return {"image": image, "K": np.asarray(K, dtype=float).tolist(), "side": side, "hand_box": box}
+
+
+def item_inputs(item: dict, name: str, root: Path, scene, quality: str, detect=None):
+    """(JobInputs, camera object to keep or None, detected pose record or None) for one
+    manifest item; makes only an unlinked camera data-block for file cameras.
+
+    ``detect(request) -> pose record`` finds the hand of a line without a hand pose
+    (request: :func:`detection_request`; raises DdfhoError with the one-line reason)."""
     import numpy as np
     from ddfho.errors import DdfhoError
     from ddfho.hand.pose_file import pose_from_dict
@@ -130,28 +158,51 @@ def item_inputs(item: dict, name: str, root: Path, scene, quality: str):
         raise DdfhoError("the item has no 'image'")
     image = str(root / str(item["image"]))
     size = job.read_image_size(image)
-    new_camera = None
-    if "armature" in item or "camera_object" in item:
+    cam = None
+    if "armature" in item or "camera_object" in item:  # the camera (and maybe the hand) from the scene
         objects = scene.objects
         cam = scene_camera.find_camera(scene, objects.get(item["camera_object"]) if "camera_object" in item else None)
         K = scene_camera.camera_intrinsics(scene, cam, size)
-        if "armature" not in item:
-            raise DdfhoError("an item with 'camera_object' also needs 'armature' (or give 'hand' and 'camera')")
-        arm = objects.get(str(item["armature"]))
+    elif "camera" in item:
+        K = _json_value(item["camera"], root, "camera", lambda d, w: camera_from_dict(d, *size, w))
+    else:
+        raise DdfhoError("the item needs 'camera' (inline JSON or a file), or 'camera_object' / 'armature' from "
+                         "the scene")
+    detected = None
+    if "armature" in item:
+        arm = scene.objects.get(str(item["armature"]))
         if arm is None or arm.type != "ARMATURE":
             raise DdfhoError(f"the scene has no armature named '{item['armature']}'")
         hand = hand_rig.read_pose(arm, cam)  # checks the bones
-    else:
-        for key in ("hand", "camera"):
-            if key not in item:
-                raise DdfhoError(f"the item needs '{key}' (inline JSON or a file), or 'armature' from the scene")
+    elif "hand" in item:
         hand = _json_value(item["hand"], root, "hand pose", pose_from_dict)
-        K = _json_value(item["camera"], root, "camera", lambda d, w: camera_from_dict(d, *size, w))
-        new_camera = _file_camera(K, size)
-        cam = new_camera
+    else:  # no hand pose: detect it in the image (before any data-block is made)
+        if detect is None:
+            raise DdfhoError("the item needs 'hand' (inline JSON or a file) or 'armature' from the scene")
+        try:
+            detected = detect(detection_request(item, image, K))
+        except DdfhoError as exc:
+            raise DdfhoError(f"hand detection: {exc} (or give the item a 'hand' pose, or a 'hand_box')") from None
+        hand = pose_from_dict(detected, "the detected hand")
+    new_camera = None
+    if cam is None:
+        new_camera = cam = _file_camera(K, size)
     inputs = job.JobInputs(name=name, image_path=image, image_size=size, K=np.asarray(K), hand=hand,
                            camera_world=scene_camera.camera_matrix_world(cam), quality=quality)
-    return inputs, new_camera
+    return inputs, new_camera, detected
+
+
+def _detector(settings):
+    """``detect(request) -> pose record``: one detection in the worker's interpreter
+    (Blender has neither torch nor mediapipe), as the panel's Detect Hand does."""
+    from ddfho.handpose.request import detect_in_subprocess
+
+    launch = importlib.import_module(f"{__package__}.worker_launch")
+
+    def detect(request: dict) -> dict:
+        return detect_in_subprocess(launch.resolve_python(settings.python), request)
+
+    return detect
 
 
 def _settings(args, context):
@@ -174,7 +225,13 @@ def run_item(context, item, name, root, args, settings, out_dir: Path, pool=None
     camera = None
     entry = {"name": name, "line": item["_line"], "image": item.get("image")}
     try:
-        inputs, camera = item_inputs(item, name, root, context.scene, args.quality)
+        inputs, camera, detected = item_inputs(item, name, root, context.scene, args.quality, _detector(settings))
+        if detected is not None:  # keep the detected pose beside the mesh (a pose file for ddfho reconstruct)
+            from ddfho.handpose.photo import write_json
+
+            entry.update(hand="detected", hand_file=str(write_json(out_dir / f"{name}_hand.json", detected)),
+                         hand_confidence=detected.get("confidence"),
+                         hand_stage=detected.get("detector", {}).get("stage"))
         export = out_dir / f"{name}.{args.format}"
         job = job_mod.ReconstructionJob(inputs, settings, export_path=str(export), pool=pool)
         try:

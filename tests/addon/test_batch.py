@@ -104,3 +104,79 @@ def test_batch_result_matches_its_mesh_file(batch_dir, tmp_path):
 def test_batch_bad_arguments_exit_2(tmp_path):
     proc = _run(["-m", "ddfho_addon.batch", "--manifest", str(tmp_path / "none.jsonl"), "--out", str(tmp_path / "o")])
     assert proc.returncode == 2 and "manifest" in proc.stderr and "not found" in proc.stderr
+
+
+HAND_PHOTO = ROOT / "tests" / "handpose" / "data"
+
+
+@pytest.fixture(scope="module")
+def detect_dir(tmp_path_factory):
+    """A manifest with lines without a hand pose: a render with a hand, a photo without one."""
+    import shutil
+
+    d = tmp_path_factory.mktemp("batch_detect")
+    shutil.copy(HAND_PHOTO / "hand.png", d / "hand.png")
+    write_photo(d / "plain.png")
+    k256 = json.loads((HAND_PHOTO / "hand.json").read_text())["camera"]["K"]
+    lines = [
+        {"name": "detected", "image": "hand.png", "camera": {"K": k256}},
+        {"name": "nohand", "image": "plain.png", "camera": {"K": K}},
+        {"name": "given", "image": "plain.png", "hand": HAND, "camera": {"K": K}},
+    ]
+    (d / "batch.jsonl").write_text("\n".join(json.dumps(x) for x in lines) + "\n")
+    fixed_shape_checkpoint(d / "ck.pt")
+    return d, np.asarray(k256)
+
+
+def test_batch_detects_the_hand_of_lines_without_one(detect_dir, tmp_path, hand64):
+    """A line with an image and a camera but no hand pose gets the hand ddfho hand detect
+    finds (as a right hand, the rig's); a line whose photo shows no hand fails with the
+    reason and the others go on."""
+    import trimesh
+    from ddfho.data.transforms import load_rgb
+    from ddfho.handpose.photo import pose_record
+
+    d, k256 = detect_dir
+    out = tmp_path / "out"
+    proc = _run(["-m", "ddfho_addon.batch", *_common(d, out)])
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    report = json.loads((out / "report.json").read_text())
+    entries = {e["name"]: e for e in report["items"]}
+    assert {n: e["status"] for n, e in entries.items()} == {"detected": "ok", "nohand": "failed", "given": "ok"}
+    bad = entries["nohand"]
+    assert bad["line"] == 2 and bad["error"].startswith("hand detection: ") and "\n" not in bad["error"]
+    assert "'nohand' FAILED (manifest line 2): hand detection: " in proc.stdout
+    assert not (out / "nohand.ply").exists() and not (out / "nohand_hand.json").exists()
+
+    det = entries["detected"]
+    assert det["hand"] == "detected" and det["hand_confidence"] > 0.5 and det["hand_stage"]
+    written = json.loads((out / "detected_hand.json").read_text())
+    expected = pose_record(load_rgb(d / "hand.png"), k256, side="right", hand=hand64)  # the library's own answer
+    assert written["side"] == "right"
+    for key in ("global_orient", "pose", "transl"):
+        np.testing.assert_allclose(written[key], expected[key], atol=1e-4, err_msg=key)
+    centre, radius = domain_ball_camera({k: written[k] for k in ("global_orient", "pose", "transl")})
+    mesh = trimesh.load(out / "detected.ply")  # reconstructed from the detected hand (camera frame)
+    assert len(mesh.vertices) > 100 and np.linalg.norm(mesh.vertices - centre, axis=1).max() < 1.05 * radius
+    assert "hand" not in entries["given"]
+
+    bpy.ops.wm.open_mainfile(filepath=str(out / "results.blend"))
+    kinds = sorted(o.type for o in bpy.data.collections["DDF-HO detected"].objects)
+    assert kinds == ["ARMATURE", "CAMERA", "MESH", "MESH"], kinds
+    assert "DDF-HO nohand" not in bpy.data.collections and "nohand camera" not in bpy.data.objects
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+def test_batch_lines_without_a_camera_or_with_a_bad_hand_box_fail_in_one_line(tmp_path):
+    from ddfho.errors import DdfhoError
+    from ddfho_addon.batch import detection_request, item_inputs
+
+    write_photo(tmp_path / "p.png")
+    with pytest.raises(DdfhoError, match="the item needs 'camera'"):
+        item_inputs({"image": "p.png"}, "p", tmp_path, bpy.context.scene, "draft", detect=lambda r: {})
+    with pytest.raises(DdfhoError, match="'hand_box' must be"):
+        detection_request({"hand_box": [10, 10, 5, 20]}, "p.png", np.eye(3))
+    with pytest.raises(DdfhoError, match="'side' must be"):
+        detection_request({"side": "both"}, "p.png", np.eye(3))
+    req = detection_request({"hand_box": [1, 2, 30, 40]}, "p.png", np.eye(3))
+    assert req == {"image": "p.png", "K": np.eye(3).tolist(), "side": "right", "hand_box": [1.0, 2.0, 30.0, 40.0]}
