@@ -173,8 +173,8 @@ def _reconstruct_observed(recon, builder, observed, true_record):
     item, _ = builder.inputs(observed)
     r = recon(item, hand=hand_mesh_normalised(builder, observed))
     if (observed.side == "left") != (true_record.side == "left"):
-        r = with_values(r, points_camera=mirror_points(r.points_camera), vertices_camera=mirror_points(r.vertices_camera),
-                        faces=mirror_faces(np.asarray(r.faces)))
+        r = with_values(r, points_camera=mirror_points(r.points_camera),
+                        vertices_camera=mirror_points(r.vertices_camera), faces=mirror_faces(np.asarray(r.faces)))
     return r
 
 

@@ -31,8 +31,8 @@ from ddfho.errors import DdfhoError
 HAND_SOURCES = ("true", "detected")
 
 #: Per-sample columns a ``detected`` evaluation adds (None where they do not apply).
-ROW_KEYS = ("hand_found", "hand_side", "hand_stage", "hand_confidence", "keypoints_rootrel_mm",
-            "keypoints_abs_mm", "hand_error")
+ROW_KEYS = ("hand_found", "hand_side", "hand_stage", "hand_keypoints_from", "hand_confidence",
+            "keypoints_rootrel_mm", "keypoints_abs_mm", "hand_error")
 
 
 def check_hand_source(source: str, pose_noise: float) -> str:
@@ -105,9 +105,10 @@ class DetectedHands:
             row["hand_error"] = str(exc)
             return None, row
         rootrel, absolute = keypoint_errors_mm(found["keypoints_3d"], true_keypoints(rec, truth_hand))
-        row.update(hand_found=1, hand_side=found["side"], hand_stage=found["detector"]["stage"],
-                   hand_confidence=float(found["confidence"]), keypoints_rootrel_mm=rootrel,
-                   keypoints_abs_mm=absolute)
+        d = found["detector"]
+        row.update(hand_found=1, hand_side=found["side"], hand_stage=d["stage"],
+                   hand_keypoints_from=d.get("keypoints_from", "mediapipe"), hand_confidence=float(found["confidence"]),
+                   keypoints_rootrel_mm=rootrel, keypoints_abs_mm=absolute)
         observed = replace(rec, side=found["side"], global_orient=np.asarray(found["global_orient"]),
                            pose=np.asarray(found["pose"]), transl=np.asarray(found["transl"]), betas=None)
         return observed, row
@@ -118,19 +119,25 @@ def detection_summary(rows: list[dict]) -> dict:
     median over the samples with a hand found) and how the others were scored."""
     n = len(rows)
     found = [r for r in rows if r.get("hand_found")]
-    stages: dict[str, int] = {}
-    for r in found:
-        stages[str(r["hand_stage"])] = stages.get(str(r["hand_stage"]), 0) + 1
+    stages = _counts(str(r["hand_stage"]) for r in found)
     out = {
         "samples": n, "found": len(found), "detection_rate": len(found) / n if n else float("nan"),
         "stages": stages, "stage_shares": {k: v / len(found) for k, v in stages.items()},
         "sides": {s: sum(r["hand_side"] == s for r in found) for s in ("right", "left")},
+        "keypoints_from": _counts(r.get("hand_keypoints_from") or "mediapipe" for r in found),
         "not_found_scored_as": "an empty prediction: F = 0; CD infinite, left out of the CD means (n_cd_inf)",
     }
     for key in ("keypoints_rootrel_mm", "keypoints_abs_mm"):
         vals = [float(r[key]) for r in found]
         out[key] = {"mean": float(np.mean(vals)) if vals else float("nan"),
                     "median": float(np.median(vals)) if vals else float("nan")}
+    return out
+
+
+def _counts(values) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for v in values:
+        out[v] = out.get(v, 0) + 1
     return out
 
 
@@ -145,6 +152,7 @@ def detection_markdown(s: dict) -> str:
         f"({100 * s['detection_rate']:.1f} %); the other {s['samples'] - s['found']} are scored as "
         f"{s['not_found_scored_as']}.", "",
         f"- Stages (share of the detections): {stages}.",
-        f"- Sides as detected: right {s['sides']['right']}, left {s['sides']['left']}.",
+        f"- Sides as detected: right {s['sides']['right']}, left {s['sides']['left']}; keypoints from: "
+        + (", ".join(f"{k} {v}" for k, v in s["keypoints_from"].items()) or "none") + ".",
         f"- Keypoint error of the fitted hand (samples with a hand found), mean / median: root-relative "
         f"{kr['mean']:.1f} / {kr['median']:.1f} mm, absolute {ka['mean']:.1f} / {ka['median']:.1f} mm.", ""])
