@@ -9,7 +9,7 @@ split files of those samples), so A/B runs can start while ``SRC`` is still bein
 rendered; ``ddfho rays DIR`` then writes the added ray kinds into ``SRC``'s samples.
 
 Each variant is ``configs/cpu.yaml`` plus the overrides in :data:`VARIANTS`. They train
-two at a time side by side, one torch thread each, for the same number of steps (so an
+``--parallel`` at a time side by side (default 2), one torch thread each, for the same number of steps (so an
 equal budget in samples seen; each run's wall time is recorded too), with a weight
 average (EMA, decay 0.995) riding along in every run. Then the run's last raw weights
 and its weight average are each calibrated (``ddfho calibrate``) on the first ``--val``
@@ -118,7 +118,7 @@ def calibrate_side_by_side(todo: list[tuple[str, Path, Path]], args) -> None:
                "--quiet"]
         print("[calibrate]", label, flush=True)
         procs.append((label, subprocess.Popen(cmd, cwd=ROOT, env=env)))
-        if len(procs) == 2:
+        if len(procs) == args.parallel:
             for lb, p in procs:
                 if p.wait() != 0:
                     raise SystemExit(f"calibrating {lb} failed")
@@ -169,6 +169,8 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=700)
     p.add_argument("--val", type=int, default=48, help="val samples scored")
     p.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
+    p.add_argument("--ema-for", nargs="+", choices=list(VARIANTS), help="score the weight average of these runs only")
+    p.add_argument("--parallel", type=int, default=2, help="runs (and calibrations) side by side, one thread each")
     p.add_argument("--snapshot", type=Path, metavar="SRC", help="make --data a view of SRC's samples < --below")
     p.add_argument("--below", type=int)
     args = p.parse_args(argv)
@@ -181,14 +183,15 @@ def main(argv=None) -> int:
     record_path = args.out / "record.json"
     record = json.loads(record_path.read_text()) if record_path.is_file() else {}
     names = list(args.variants)
-    for i in range(0, len(names), 2):
-        train_side_by_side(names[i:i + 2], args, record)
+    for i in range(0, len(names), args.parallel):
+        train_side_by_side(names[i:i + args.parallel], args, record)
         record_path.write_text(json.dumps(record, indent=1))
     todo = []
     for name in names:
         run = args.out / name
-        for weights, ckpt in (("raw", run / "checkpoints" / "last.pt"), ("ema", ema_checkpoint(run))):
-            todo.append((f"{name}/{weights}", ckpt, run / f"calibrated-{weights}.pt"))
+        todo.append((f"{name}/raw", run / "checkpoints" / "last.pt", run / "calibrated-raw.pt"))
+        if args.ema_for is None or name in args.ema_for:
+            todo.append((f"{name}/ema", ema_checkpoint(run), run / "calibrated-ema.pt"))
     calibrate_side_by_side(todo, args)
     lines = [f"A/B at {args.steps} steps, `{args.data}`, val first {args.val} samples, draft; "
              "points F@5mm / F@10mm / precision@5mm / false-per-true within 1 cm", "",

@@ -1,4 +1,4 @@
-"""The default model's whole recipe, resumable: render the dataset, add the training ray
+"""The default model's whole recipe, resumable: render the dataset (8,000 samples), add the training ray
 kinds, train DDF-HO and the SDF baseline on the same data with the same budget,
 calibrate DDF-HO's visibility threshold on val, evaluate both (and DDF-HO under
 hand-pose noise), train and evaluate the ablations, compare, and export DDF-HO as the
@@ -144,7 +144,7 @@ def _train_cmd(cfg: str, data: Path, run: Path, steps: int, sets: list[str], ini
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", default="data/synth8k")
-    p.add_argument("--num", type=int, default=8800, help="samples (10 %% land in the test split, 10 %% in val)")
+    p.add_argument("--num", type=int, default=8000, help="samples (10 %% land in the test split, 10 %% in val)")
     p.add_argument("--runs", default="runs")
     p.add_argument("--machine", default="2-core CPU VM, no GPU", help="recorded in the exported model")
     p.add_argument("--steps", type=int, default=28000,
