@@ -168,3 +168,33 @@ def test_true_keypoints_of_a_record_without_stored_ones_match_the_stored(train_d
     moved = stored + np.array([0.01, 0.0, 0.0])
     rootrel, absolute = keypoint_errors_mm(moved, stored)
     assert rootrel < 1e-9 and abs(absolute - 10.0) < 1e-9
+
+
+def test_a_hand_detected_as_left_is_scored_in_the_true_camera_frame(train_data, fixed_ck):
+    """The model sees a left hand mirrored; a right sample's prediction from a hand
+    labelled left must be mirrored back before it is compared with the truth."""
+    from dataclasses import replace
+
+    from ddfho.checkpoint import load_model
+    from ddfho.data.synthetic import SyntheticDataset
+    from ddfho.evaluate import _reconstruct_observed
+    from ddfho.hand.mirror import left_to_right_pose
+    from ddfho.recon.hygiene import hand_mesh_normalised
+    from ddfho.recon.reconstruct import Reconstructor
+
+    model, cfg = load_model(fixed_ck)
+    ds = SyntheticDataset(train_data, "train", cfg, train=False)
+    recon = Reconstructor(model, cfg, quality="draft")
+    # the sample whose hand is farthest off the optical axis: mirroring moves it most
+    i = max(range(len(ds)), key=lambda k: abs(float(ds.record(k).transl[0])))
+    rec = ds.record(i)
+    assert rec.side == "right" and abs(float(rec.transl[0])) > 0.01
+    truth = recon(ds.get(i, extras=False), hand=hand_mesh_normalised(ds.builder, rec)).points_camera.mean(0)
+    assert abs(float(truth[0])) > 0.01
+    # the detector says "left" and the fit gives the left hand mirroring the true one (at x -> -x)
+    go, pose, tr = left_to_right_pose(rec.global_orient, rec.pose, rec.transl)
+    as_left = replace(rec, side="left", global_orient=go, pose=pose, transl=tr)
+    got = _reconstruct_observed(recon, ds.builder, as_left, rec).points_camera.mean(0)
+    # the prediction lies around that left hand in the photo's camera frame (mirrored back
+    # from the model's mirrored view; without that it would sit on the true hand's side)
+    np.testing.assert_allclose(got, truth * np.array([-1.0, 1.0, 1.0]), atol=1e-3)
