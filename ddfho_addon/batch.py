@@ -254,6 +254,11 @@ def run_item(context, item, name, root, args, settings, out_dir: Path, pool=None
                 arm, _ = hand_rig.create_hand_rig(coll, name=f"{name} hand")
                 hand_rig.write_pose(arm, camera, inputs.hand)
             camera = None
+        elif detected is not None and not args.no_hand:  # the scene's camera: the detected hand goes beside it
+            scene_camera = importlib.import_module(f"{__package__}.scene_camera")
+            named = context.scene.objects.get(item["camera_object"]) if "camera_object" in item else None
+            arm, _ = hand_rig.create_hand_rig(coll, name=f"{name} hand")
+            hand_rig.write_pose(arm, scene_camera.find_camera(context.scene, named), inputs.hand)
         entry.update(status="ok", mesh=str(export), vertices=len(obj.data.vertices), faces=len(obj.data.polygons))
     except Exception as exc:  # one bad item must not stop the batch
         from ddfho.errors import DdfhoError

@@ -167,6 +167,44 @@ def test_batch_detects_the_hand_of_lines_without_one(detect_dir, tmp_path, hand6
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
+def test_batch_detects_with_the_scene_camera(detect_dir, tmp_path):
+    """A line naming a scene camera and no armature: the hand is detected with that
+    camera's K and its posed rig goes into results.blend beside the result."""
+    from ddfho.geometry.blender_camera import opencv_from_blender_matrix_world
+    from ddfho_addon import armature as hand_rig
+    from ddfho_addon.batch import _file_camera
+
+    d, k256 = detect_dir
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    cam = _file_camera(k256, (256, 256))
+    cam.name = "Shot"
+    bpy.context.scene.collection.objects.link(cam)
+    cam.location = (0.3, -0.2, 0.1)  # not at the origin: the pose is in this camera's frame
+    render = bpy.context.scene.render
+    render.resolution_x = render.resolution_y = 256  # the photo's size (Set Reference does this)
+    render.resolution_percentage = 100
+    bpy.context.view_layer.update()
+    scene = tmp_path / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(scene))
+    (d / "scene.jsonl").write_text(json.dumps({"name": "shot", "image": "hand.png", "camera_object": "Shot"}) + "\n")
+    out = tmp_path / "out"
+    proc = _run(["-m", "ddfho_addon.batch", *_common(d, out, "scene.jsonl"), "--scene", str(scene)])
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    entry = json.loads((out / "report.json").read_text())["items"][0]
+    assert entry["status"] == "ok" and entry["hand"] == "detected"
+    written = json.loads((out / "shot_hand.json").read_text())
+    np.testing.assert_allclose(written["K"], k256, atol=1e-3)  # the scene camera's K
+    bpy.ops.wm.open_mainfile(filepath=str(out / "results.blend"))
+    coll = bpy.data.collections["DDF-HO shot"]
+    arm = next(o for o in coll.objects if o.type == "ARMATURE")
+    got = hand_rig.read_pose(arm, bpy.data.objects["Shot"])  # posed in the scene camera's frame
+    np.testing.assert_allclose(got["transl"], written["transl"], atol=1e-4)
+    np.testing.assert_allclose(got["pose"], written["pose"], atol=1e-3)
+    R, t = opencv_from_blender_matrix_world(np.array(bpy.data.objects["Shot"].matrix_world))
+    assert abs(t).max() > 0.05  # the camera really was moved
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
 def test_batch_lines_without_a_camera_or_with_a_bad_hand_box_fail_in_one_line(tmp_path):
     from ddfho.errors import DdfhoError
     from ddfho_addon.batch import detection_request, item_inputs
