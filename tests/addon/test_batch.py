@@ -110,25 +110,43 @@ HAND_PHOTO = ROOT / "tests" / "handpose" / "data"
 
 
 @pytest.fixture(scope="module")
-def detect_dir(tmp_path_factory):
-    """A manifest with lines without a hand pose: a render with a hand, a photo without one."""
+def detected_batch(tmp_path_factory):
+    """One batch over lines without a hand pose: a render with a hand (file camera), a
+    photo without one, a line with its hand given, and the render again through a moved
+    scene camera (``camera_object``, no armature).  Returns (folder, K, out, process)."""
     import shutil
+
+    from ddfho_addon.batch import _file_camera
 
     d = tmp_path_factory.mktemp("batch_detect")
     shutil.copy(HAND_PHOTO / "hand.png", d / "hand.png")
     write_photo(d / "plain.png")
     k256 = json.loads((HAND_PHOTO / "hand.json").read_text())["camera"]["K"]
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    cam = _file_camera(np.asarray(k256), (256, 256))
+    cam.name = "Shot"
+    bpy.context.scene.collection.objects.link(cam)
+    cam.location = (0.3, -0.2, 0.1)  # not at the origin: the pose must be in this camera's frame
+    render = bpy.context.scene.render
+    render.resolution_x = render.resolution_y = 256  # the photo's size (Set Reference does this)
+    render.resolution_percentage = 100
+    bpy.context.view_layer.update()
+    bpy.ops.wm.save_as_mainfile(filepath=str(d / "scene.blend"))
+    bpy.ops.wm.read_factory_settings(use_empty=True)
     lines = [
         {"name": "detected", "image": "hand.png", "camera": {"K": k256}},
         {"name": "nohand", "image": "plain.png", "camera": {"K": K}},
         {"name": "given", "image": "plain.png", "hand": HAND, "camera": {"K": K}},
+        {"name": "shot", "image": "hand.png", "camera_object": "Shot"},
     ]
     (d / "batch.jsonl").write_text("\n".join(json.dumps(x) for x in lines) + "\n")
     fixed_shape_checkpoint(d / "ck.pt")
-    return d, np.asarray(k256)
+    out = d / "out"
+    proc = _run(["-m", "ddfho_addon.batch", *_common(d, out), "--scene", str(d / "scene.blend")])
+    return d, np.asarray(k256), out, proc
 
 
-def test_batch_detects_the_hand_of_lines_without_one(detect_dir, tmp_path, hand64):
+def test_batch_detects_the_hand_of_lines_without_one(detected_batch, hand64):
     """A line with an image and a camera but no hand pose gets the hand ddfho hand detect
     finds (as a right hand, the rig's); a line whose photo shows no hand fails with the
     reason and the others go on."""
@@ -136,13 +154,12 @@ def test_batch_detects_the_hand_of_lines_without_one(detect_dir, tmp_path, hand6
     from ddfho.data.transforms import load_rgb
     from ddfho.handpose.photo import pose_record
 
-    d, k256 = detect_dir
-    out = tmp_path / "out"
-    proc = _run(["-m", "ddfho_addon.batch", *_common(d, out)])
+    d, k256, out, proc = detected_batch
     assert proc.returncode == 1, proc.stdout + proc.stderr
     report = json.loads((out / "report.json").read_text())
     entries = {e["name"]: e for e in report["items"]}
-    assert {n: e["status"] for n, e in entries.items()} == {"detected": "ok", "nohand": "failed", "given": "ok"}
+    assert {n: e["status"] for n, e in entries.items()} == {"detected": "ok", "nohand": "failed", "given": "ok",
+                                                              "shot": "ok"}
     bad = entries["nohand"]
     assert bad["line"] == 2 and bad["error"].startswith("hand detection: ") and "\n" not in bad["error"]
     assert "'nohand' FAILED (manifest line 2): hand detection: " in proc.stdout
@@ -167,40 +184,24 @@ def test_batch_detects_the_hand_of_lines_without_one(detect_dir, tmp_path, hand6
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
-def test_batch_detects_with_the_scene_camera(detect_dir, tmp_path):
+def test_batch_detects_with_the_scene_camera(detected_batch):
     """A line naming a scene camera and no armature: the hand is detected with that
     camera's K and its posed rig goes into results.blend beside the result."""
     from ddfho.geometry.blender_camera import opencv_from_blender_matrix_world
     from ddfho_addon import armature as hand_rig
-    from ddfho_addon.batch import _file_camera
 
-    d, k256 = detect_dir
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    cam = _file_camera(k256, (256, 256))
-    cam.name = "Shot"
-    bpy.context.scene.collection.objects.link(cam)
-    cam.location = (0.3, -0.2, 0.1)  # not at the origin: the pose is in this camera's frame
-    render = bpy.context.scene.render
-    render.resolution_x = render.resolution_y = 256  # the photo's size (Set Reference does this)
-    render.resolution_percentage = 100
-    bpy.context.view_layer.update()
-    scene = tmp_path / "scene.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(scene))
-    (d / "scene.jsonl").write_text(json.dumps({"name": "shot", "image": "hand.png", "camera_object": "Shot"}) + "\n")
-    out = tmp_path / "out"
-    proc = _run(["-m", "ddfho_addon.batch", *_common(d, out, "scene.jsonl"), "--scene", str(scene)])
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    entry = json.loads((out / "report.json").read_text())["items"][0]
-    assert entry["status"] == "ok" and entry["hand"] == "detected"
+    d, k256, out, proc = detected_batch
+    entry = {e["name"]: e for e in json.loads((out / "report.json").read_text())["items"]}["shot"]
+    assert entry["status"] == "ok" and entry["hand"] == "detected", proc.stdout + proc.stderr
     written = json.loads((out / "shot_hand.json").read_text())
     np.testing.assert_allclose(written["K"], k256, atol=1e-3)  # the scene camera's K
     bpy.ops.wm.open_mainfile(filepath=str(out / "results.blend"))
-    coll = bpy.data.collections["DDF-HO shot"]
-    arm = next(o for o in coll.objects if o.type == "ARMATURE")
-    got = hand_rig.read_pose(arm, bpy.data.objects["Shot"])  # posed in the scene camera's frame
+    arm = next(o for o in bpy.data.collections["DDF-HO shot"].objects if o.type == "ARMATURE")
+    shot = bpy.data.objects["Shot"]
+    got = hand_rig.read_pose(arm, shot)  # posed in the scene camera's frame
     np.testing.assert_allclose(got["transl"], written["transl"], atol=1e-4)
     np.testing.assert_allclose(got["pose"], written["pose"], atol=1e-3)
-    R, t = opencv_from_blender_matrix_world(np.array(bpy.data.objects["Shot"].matrix_world))
+    _, t = opencv_from_blender_matrix_world(np.array(shot.matrix_world))
     assert abs(t).max() > 0.05  # the camera really was moved
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
