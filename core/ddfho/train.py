@@ -130,10 +130,12 @@ def _float(x) -> float:
 
 
 def _without_budget(cfg: Config) -> dict:
-    """The config less train.max_steps when the learning rate is constant: such a resumed run
-    may be given a longer (or shorter) budget, since nothing else depends on it. A decaying
-    schedule is planned over the budget, so there the budget must stay."""
+    """The config less train.compile (it changes how, not what, is computed) and less
+    train.max_steps when the learning rate is constant: such a resumed run may be given a
+    longer (or shorter) budget, since nothing else depends on it. A decaying schedule is
+    planned over the budget, so there the budget must stay."""
     d = cfg.to_dict()
+    d["train"].pop("compile", None)  # how the same function is run, not what is learned
     if cfg.train.lr_schedule == "constant":
         d["train"] = {k: v for k, v in d["train"].items() if k != "max_steps"}
     return d
@@ -217,7 +219,12 @@ class Trainer:
                 self.val_set = None
             if self.val_set is not None and len(self.val_set) == 0:
                 self.val_set = None
+        if self.val_set is not None:  # fail now, not at the first validation after hours of training
+            for i in range(min(len(self.val_set), cfg.train.val_samples)):
+                self.val_set[i]
         self.model = build_model(cfg).to(self.device)
+        if cfg.train.compile and hasattr(self.model, "compile_geometry"):
+            self.model.compile_geometry()  # compiled at the first step (tens of seconds), eager if that fails
         if self.init is not None and self.resume_data is None:
             self._warm_start(Path(self.init))
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)

@@ -1,5 +1,6 @@
-"""Warm start (``ddfho train --init``): a new run begins from another checkpoint's weights,
-float16 exports included, and a checkpoint of another model is refused in one line."""
+"""How a run starts: warm start (``ddfho train --init``) from another checkpoint's weights,
+float16 exports included (another model refused in one line), and val samples the config
+cannot read refused before any training."""
 
 import pytest
 import torch
@@ -40,3 +41,25 @@ def test_warm_start_from_another_model_is_refused(train_data, test_cfg, tmp_path
     test_cfg.model.mlp_width = test_cfg.model.mlp_width * 2
     with pytest.raises(DdfhoError, match="does not fit this model"):
         Trainer(test_cfg, train_data, tmp_path / "b", progress=False, init=first["checkpoint"])
+
+
+@pytest.mark.bpy
+def test_val_samples_the_config_cannot_read_fail_before_training(train_data, test_cfg, tmp_path):
+    """A val split without the ray kinds data.ray_mix asks for is refused when the run is
+    set up (with the ddfho rays command to run), not at the first validation hours later."""
+    import shutil
+
+    from ddfho.data.sample_format import read_split, write_splits
+    from ddfho.ddf.dataset_rays import update_dataset_rays
+
+    root = tmp_path / "ds"
+    shutil.copytree(train_data, root)
+    ids = sorted(read_split(root, "train"))
+    write_splits(root, {**{i: "train" for i in ids[:-1]}, ids[-1]: "val"})
+    update_dataset_rays(root, {"near_miss": 500}, splits=["train"])  # the val sample keeps the original kinds
+    test_cfg.data.ray_mix = {"uniform": 0.5, "near_miss": 0.5}
+    test_cfg.train.val_samples = 1
+    with pytest.raises(DdfhoError, match="ddfho rays"):
+        Trainer(test_cfg, root, tmp_path / "run", progress=False)
+    update_dataset_rays(root, {"near_miss": 500}, splits=["val"])
+    Trainer(test_cfg, root, tmp_path / "run2", progress=False).release()  # now it starts
