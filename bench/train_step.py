@@ -3,7 +3,7 @@ encoder, the ray queries (forward and loss), the backward pass and the optimiser
 step, for several ray budgets; optionally beside an older checkout of ddfho.
 
     .venv/bin/python bench/train_step.py --data DIR [--config configs/cpu.yaml] [--rays 4096:512 1024:256]
-        [--reference OLD/core] [--threads N]
+        [--reference OLD/core] [--threads N] [--set train.compile=true]
 
 DIR is any ddfho dataset with at least --batch training samples. Each figure is the
 median of --repeat steps after one warm-up step, on one fixed batch (the loss is
@@ -42,7 +42,7 @@ def _worker(args) -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     rays, sym = args.spec.split(":")
-    config, dropped = _known_options(args.config)
+    config, dropped = _known_options(args.config, args.set or [])
     cfg = load_config(config, [f"data.rays_per_object={rays}", f"data.sym_pairs_per_object={sym}"])
     cfg.train.batch_size = args.batch
     ds = build_dataset(args.data, "train", cfg, train=True)
@@ -52,6 +52,9 @@ def _worker(args) -> None:
     batch = {k: torch.stack([it[k] for it in items]) for k in items[0] if isinstance(items[0][k], torch.Tensor)}
     torch.manual_seed(0)
     model = build_model(cfg.model)
+    compiled = bool(getattr(cfg.train, "compile", False)) and hasattr(model, "compile_geometry")
+    if compiled:
+        model.compile_geometry()  # as ddfho train does with train.compile: compiled in the warm-up step
     opt = torch.optim.Adam(model.parameters(), 1e-4)
 
     def step() -> dict:
@@ -69,18 +72,21 @@ def _worker(args) -> None:
         return {"encode": t1 - t0, "queries": t2 - t1 - (t1 - t0), "backward": t3 - t2, "optimiser": t4 - t3,
                 "loss": float(loss.detach())}
 
+    t0 = time.perf_counter()
     step()
     print(json.dumps({"ready": True, "item_s": item_s, "threads": torch.get_num_threads(), "dropped": dropped,
-                      "pairs": float((batch["sym_mask"] * batch["sym_hit"]).mean())}), flush=True)
+                      "pairs": float((batch["sym_mask"] * batch["sym_hit"]).mean()), "compiled": compiled,
+                      "first_s": time.perf_counter() - t0}), flush=True)
     for line in sys.stdin:
         if line.strip() != "step":
             break
         print(json.dumps(step()), flush=True)
 
 
-def _known_options(path: str) -> tuple[str, list[str]]:
-    """The config at ``path`` less the options this process's ddfho does not know (an older checkout
-    times the same config without them): (path of the config to load, the dropped section.option names)."""
+def _known_options(path: str, sets: list[str] = ()) -> tuple[str, list[str]]:
+    """The config at ``path`` with the ``section.option=value`` overrides ``sets``, less the options this
+    process's ddfho does not know (an older checkout times the same config without them): (path of the
+    config to load, the dropped section.option names)."""
     import dataclasses
     import tempfile
 
@@ -89,6 +95,12 @@ def _known_options(path: str) -> tuple[str, list[str]]:
     from ddfho import config as C
 
     data = yaml.safe_load(Path(path).read_text()) or {}
+    for item in sets:
+        key, _, value = item.partition("=")
+        section, _, option = key.partition(".")
+        if not option or not _:
+            raise SystemExit(f"--set {item!r}: expected section.option=value")
+        data.setdefault(section, {})[option] = yaml.safe_load(value)
     sections = {"model": C.ModelConfig, "loss": C.LossConfig, "data": C.DataConfig, "train": C.TrainConfig}
     dropped = []
     for name, klass in sections.items():
@@ -97,7 +109,7 @@ def _known_options(path: str) -> tuple[str, list[str]]:
             if key not in known:
                 dropped.append(f"{name}.{key}")
                 del data[name][key]
-    if not dropped:
+    if not dropped and not sets:
         return path, []
     fh = tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False)
     with fh:
@@ -108,7 +120,8 @@ def _known_options(path: str) -> tuple[str, list[str]]:
 def _start(core: Path, args, spec: str) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(core)}
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--spec", spec, "--data", args.data,
-           "--config", args.config, "--batch", str(args.batch), "--threads", str(args.threads or 0)]
+           "--config", args.config, "--batch", str(args.batch), "--threads", str(args.threads or 0),
+           *(f"--set={item}" for item in args.set or [])]
     return subprocess.Popen(cmd, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=os.getcwd())
 
 
@@ -127,6 +140,8 @@ def main() -> None:
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's choice)")
+    p.add_argument("--set", action="append", metavar="SECTION.OPTION=VALUE",
+                   help="override an option of --config (dropped for a checkout that does not know it)")
     p.add_argument("--reference", type=Path, help="the core/ folder of another ddfho checkout to time beside this one")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--spec", help=argparse.SUPPRESS)
@@ -161,7 +176,9 @@ def main() -> None:
             print(f"[{name}] rays {rays} + {sym} mirrored pairs per object ({info[name]['threads']} threads, "
                   f"{100 * info[name]['pairs']:.0f} % of pairs weighed): encode {t['encode']:.2f} s, queries "
                   f"{t['queries']:.2f} s, backward {t['backward']:.2f} s, optimiser {t['optimiser']:.2f} s, "
-                  f"step {steps[name]:.2f} s; loss {ts[0]['loss']:.6f}; data {info[name]['item_s']:.3f} s per item"
+                  f"step {steps[name]:.2f} s; loss {ts[0]['loss']:.6f}; data {info[name]['item_s']:.3f} s per item; "
+                  f"first step {info[name].get('first_s', float('nan')):.1f} s"
+                  + (", geometry compiled (train.compile)" if info[name].get("compiled") else "")
                   + (f"; without {', '.join(info[name]['dropped'])} (unknown to it)" if info[name]["dropped"] else ""))
         if "reference" in steps:
             print(f"rays {rays} + {sym}: step {steps['this']:.2f} s against {steps['reference']:.2f} s, "

@@ -78,6 +78,7 @@ class TrainConfig:
     warmup_steps: int = 0  # linear warm-up from lr / warmup_steps to lr
     lr_final: float = 0.0  # the decayed schedules end at lr * lr_final
     ema_decay: float = 0.0  # exponential moving average of the weights (e.g. 0.999); 0: none
+    compile: bool = False  # torch.compile the DDF model's per-ray geometry (same values; ddfho.model.compiled)
 
 
 @dataclass

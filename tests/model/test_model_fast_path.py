@@ -10,7 +10,7 @@ from ddfho.config import LossConfig
 from ddfho.model import build_model, ddf_loss
 from ddfho.model.feature_table import feature_table, sample_table
 from ddfho.model.hand_features import HandFeatures
-from ddfho.model.ray_features import single_query_attention
+from ddfho.model.ray_features import ray_attention, single_query_attention
 from model_helpers import make_batch, small_model_config
 from reference_ddf import hand_features, reference_forward_train, reference_query, sample_features
 
@@ -88,6 +88,37 @@ def test_single_query_attention_equals_multihead_attention():
     torch.testing.assert_close(single_query_attention(attn, q, keys), ref[:, 0], rtol=1e-5, atol=1e-6)
 
 
+def test_ray_attention_values_and_gradients_equal_multihead_attention():
+    """The hand-written backward of the F2D attention gives autograd's gradients of
+    ``F_p + keep * MultiheadAttention(F_p, keys, keys)`` (keys, every parameter; masked rays)."""
+    gen = torch.Generator().manual_seed(3)
+    attn = torch.nn.MultiheadAttention(16, 4, batch_first=True)
+    with torch.no_grad():
+        attn.in_proj_bias.normal_(generator=gen)
+        attn.out_proj.bias.normal_(generator=gen)
+    keys = torch.randn(60, 7, 16, generator=gen)
+    keep = (torch.rand(60, generator=gen) > 0.2).float()
+    upstream = torch.randn(60, 16, generator=gen)
+
+    def grads(fn):
+        attn.zero_grad()
+        k = keys.clone().requires_grad_()
+        out = fn(k)
+        out.backward(upstream)
+        return out.detach(), k.grad, {n: p.grad.clone() for n, p in attn.named_parameters()}
+
+    def reference(k):
+        att, _ = attn(k[:, :1], k, k, need_weights=False)
+        return k[:, 0] + att[:, 0] * keep[:, None]
+
+    out, g_keys, g_par = grads(lambda k: ray_attention(attn, k, keep))
+    ref_out, ref_keys, ref_par = grads(reference)
+    torch.testing.assert_close(out, ref_out, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(g_keys, ref_keys, rtol=1e-4, atol=1e-5)
+    for name, g in ref_par.items():
+        torch.testing.assert_close(g_par[name], g, rtol=1e-4, atol=1e-5, msg=name)
+
+
 def test_flat_hand_features_equal_the_dense_ones():
     b = make_batch(b=3, r=200, size=64, seed=5)
     module = HandFeatures(global_hand=True, ihf=True, ihf_joints=8)
@@ -108,7 +139,7 @@ def test_pairs_the_loss_does_not_weigh_are_not_queried():
     model = build_model(small_model_config())
     batch = _batch_with_edge_cases()
     rows = []
-    model.mlp.register_forward_hook(lambda mod, args, out: rows.append(args[0].shape[0]))
+    model.vis_head.register_forward_hook(lambda mod, args, out: rows.append(args[0].shape[0]))
     pred, sym = model.forward_train(batch)
     weighed = int(((batch["sym_mask"] * batch["sym_hit"]) > 0).sum())
     assert rows == [3 * 40 + 2 * weighed] and weighed < 3 * 12

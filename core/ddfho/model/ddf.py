@@ -52,6 +52,13 @@ class DDFHO(nn.Module):
         self.vis_head = nn.Linear(cfg.mlp_width, 1)
         self.dist_head = nn.Sequential(nn.Linear(cfg.mlp_width, 1), nn.Softplus())
 
+    def compile_geometry(self, enabled: bool = True) -> None:
+        """Use ``torch.compile``'d per-ray geometry (the 2-D ray's feature-table taps, the hand features)
+        from the next query on: the same values, faster on CPU; for training (``train.compile``), never
+        the inference path. See :mod:`ddfho.model.compiled`."""
+        self.ray_features.use_compiled = bool(enabled)
+        self.hand_features.use_compiled = bool(enabled)
+
     def encode_image(self, batch: dict) -> list[torch.Tensor]:
         """The image feature pyramid: list of (B, feature_dim, H_l, W_l)."""
         _inputs.require(batch, B.IMAGE)
@@ -71,7 +78,7 @@ class DDFHO(nn.Module):
         f3d = self.hand_features.flat(rays_o, rays_d, image, batch[B.JOINTS_N], batch[B.JOINT_FRAMES_N])
         if f3d is not None:
             parts.append(f3d.to(ray.dtype))
-        hid, h_vis = self.mlp(torch.cat(parts, -1), ray)
+        hid, h_vis = self.mlp.forward_parts(parts, ray)
         return {"vis_logit": self.vis_head(h_vis)[:, 0], "dist": self.dist_head(hid)[:, 0]}
 
     def query(self, pyramid: list[torch.Tensor] | FeatureTable, batch: dict, rays_o: torch.Tensor | None = None,

@@ -99,4 +99,10 @@ def sample_table(ft: FeatureTable, grid: torch.Tensor, image: torch.Tensor) -> t
         raise DdfhoError(f"grid {tuple(grid.shape)} / image {tuple(image.shape)}: expected (N, 2) and (N,)")
     with torch.no_grad():
         rows, weights = bilinear_taps(ft, grid.detach(), image)
+    return sample_rows(ft, rows, weights)
+
+
+def sample_rows(ft: FeatureTable, rows: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """``sum_k weights[i, k] * table[rows[i, k]]`` (N, C) of :func:`bilinear_taps`' rows and weights (N, 4 L),
+    differentiable in the table."""
     return _WeightedRows.apply(ft.table, rows, weights.to(ft.table.dtype))

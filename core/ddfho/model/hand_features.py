@@ -19,6 +19,7 @@ from ddfho.geometry.frames import transform_directions, transform_points
 from ddfho.geometry.geodesic import bone_lengths, joint_geodesic_matrix, nearest_joints_geodesic
 from ddfho.geometry.segments import ClosestBone, bone_endpoints, closest_bone, ray_segment_candidates
 from ddfho.hand.skeleton import BONES, NUM_JOINTS
+from ddfho.model.compiled import compiled
 
 #: Size of F3D^G: origin and direction in each of the 16 joint frames.
 GLOBAL_HAND_DIM = NUM_JOINTS * 6
@@ -84,14 +85,19 @@ def local_hand_dim(k: int, with_distance: bool = True) -> int:
 
 
 def in_joint_frames(points: torch.Tensor, image: torch.Tensor, inv_frames: torch.Tensor,
-                    translate: bool = True) -> torch.Tensor:
+                    translate: bool = True, per_ray: bool = False) -> torch.Tensor:
     """Points (or, with ``translate`` False, directions) (N, 3) of hands ``image`` (N,) in each of
     their hand's joint frames -> (N, 16, 3); ``inv_frames`` (B, 16, 4, 4) normalised -> joint.
 
-    One (n_b, 3) x (3, 48) product per hand (the rays of a hand need not be contiguous).
+    One (n_b, 3) x (3, 48) product per hand (the rays of a hand need not be contiguous), or with
+    ``per_ray`` one (1, 3) x (3, 48) product per ray of its hand's gathered matrix (no loop, no
+    data-dependent sizes: the form ``torch.compile`` traces).
     """
     rot = inv_frames[..., :3, :3].transpose(-1, -2).permute(0, 2, 1, 3).reshape(-1, 3, 3 * NUM_JOINTS)  # (B, 3, 48)
     shift = inv_frames[..., :3, 3].reshape(-1, 3 * NUM_JOINTS)  # (B, 48)
+    if per_ray:
+        mine = torch.bmm(points[:, None, :], rot[image])[:, 0]
+        return (mine + shift[image] if translate else mine).reshape(-1, NUM_JOINTS, 3)
     if inv_frames.shape[0] == 1:  # one hand (reconstruction): no gather
         mine = points @ rot[0]
         return (mine + shift[0] if translate else mine).reshape(-1, NUM_JOINTS, 3)
@@ -105,13 +111,14 @@ def in_joint_frames(points: torch.Tensor, image: torch.Tensor, inv_frames: torch
 
 
 def flat_global_hand_feature(rays_o: torch.Tensor, rays_d: torch.Tensor, image: torch.Tensor,
-                             inv_frames: torch.Tensor) -> torch.Tensor:
+                             inv_frames: torch.Tensor, per_ray: bool = False) -> torch.Tensor:
     """F3D^G of rays (N, 3) of hands ``image`` (N,): as :func:`global_hand_feature`, (N, 96).
 
-    ``inv_frames`` (B, 16, 4, 4): normalised -> joint transforms of each hand.
+    ``inv_frames`` (B, 16, 4, 4): normalised -> joint transforms of each hand; ``per_ray`` as
+    :func:`in_joint_frames`.
     """
-    o = in_joint_frames(rays_o, image, inv_frames)
-    d = in_joint_frames(rays_d, image, inv_frames, translate=False)
+    o = in_joint_frames(rays_o, image, inv_frames, per_ray=per_ray)
+    d = in_joint_frames(rays_d, image, inv_frames, translate=False, per_ray=per_ray)
     return torch.cat((o, d), -1).flatten(-2)
 
 
@@ -151,26 +158,54 @@ def flat_closest_bone(rays_o: torch.Tensor, rays_d: torch.Tensor, bone_a: torch.
     return bone, u, p_ray, (p_ray - p_skel).norm(dim=-1), s
 
 
+class HandTables(NamedTuple):
+    """The per-hand quantities the flat hand features use, computed once per hand (:func:`hand_tables`)."""
+
+    bone_a: torch.Tensor  #: (B, nb, 3) bone start joints
+    bone_b: torch.Tensor  #: (B, nb, 3) bone end joints
+    geodesic: torch.Tensor  #: (B, 21, 21) tree-path distances between joints
+    lengths: torch.Tensor  #: (B, nb) bone lengths
+
+
+def hand_tables(joints_n: torch.Tensor) -> HandTables:
+    """:class:`HandTables` of extended joints (B, 21, 3)."""
+    bone_a, bone_b = bone_endpoints(joints_n)
+    return HandTables(bone_a, bone_b, joint_geodesic_matrix(joints_n), bone_lengths(joints_n))
+
+
 def flat_local_hand_feature(rays_o: torch.Tensor, rays_d: torch.Tensor, image: torch.Tensor, joints_n: torch.Tensor,
-                            inv_frames: torch.Tensor, k: int = 8, with_distance: bool = True) -> torch.Tensor:
+                            inv_frames: torch.Tensor, k: int = 8, with_distance: bool = True,
+                            tables: HandTables | None = None, per_ray: bool = False) -> torch.Tensor:
     """F3D^L of rays (N, 3) of hands ``image`` (N,): as :func:`local_hand_feature`'s ``feature``, (N, 3k [+ 1]).
 
-    ``joints_n`` (B, 21, 3); ``inv_frames`` (B, 16, 4, 4) normalised -> joint.
+    ``joints_n`` (B, 21, 3); ``inv_frames`` (B, 16, 4, 4) normalised -> joint; ``tables``:
+    :func:`hand_tables` of ``joints_n`` if already at hand; ``per_ray`` as :func:`in_joint_frames`.
     """
-    bone_a, bone_b = bone_endpoints(joints_n)  # (B, nb, 3)
+    bone_a, bone_b, D, lengths = hand_tables(joints_n) if tables is None else tables
     best, u, p_ray, dist, _ = flat_closest_bone(rays_o, rays_d, bone_a[image], bone_b[image])
     # geodesic distance from P^D on bone (a, b) to each joint n: min(u L + D[a, n], (1 - u) L + D[b, n])
-    D = joint_geodesic_matrix(joints_n)  # (B, 21, 21)
-    lengths = bone_lengths(joints_n)  # (B, nb)
     ends = torch.as_tensor(BONES, dtype=torch.long, device=rays_o.device)[best]  # (N, 2)
     length = lengths[image, best][:, None]
     uu = u[:, None]
     geo = torch.minimum(uu * length + D[image, ends[:, 0], :NUM_JOINTS],
                         (1.0 - uu) * length + D[image, ends[:, 1], :NUM_JOINTS])  # (N, 16)
     nearest = torch.sort(geo, dim=-1, stable=True)[1][:, : int(k)]  # (N, k), ties to the lower joint
-    local = in_joint_frames(p_ray, image, inv_frames)  # (N, 16, 3)
+    local = in_joint_frames(p_ray, image, inv_frames, per_ray=per_ray)  # (N, 16, 3)
     feat = torch.gather(local, 1, nearest[..., None].expand(-1, -1, 3)).flatten(-2)  # (N, 3 k)
     return torch.cat((feat, dist[:, None]), -1) if with_distance else feat
+
+
+def per_ray_hand_features(rays_o: torch.Tensor, rays_d: torch.Tensor, image: torch.Tensor, inv_frames: torch.Tensor,
+                          tables: HandTables | None, global_hand: bool, ihf: bool, k: int, with_distance: bool,
+                          per_ray: bool) -> torch.Tensor:
+    """F3D (N, out_dim) of :meth:`HandFeatures.flat` from the per-hand quantities (at least one of
+    ``global_hand``, ``ihf``; ``tables`` needed with ``ihf``); ``per_ray`` as :func:`in_joint_frames`."""
+    parts = []
+    if global_hand:
+        parts.append(flat_global_hand_feature(rays_o, rays_d, image, inv_frames, per_ray))
+    if ihf:
+        parts.append(flat_local_hand_feature(rays_o, rays_d, image, None, inv_frames, k, with_distance, tables, per_ray))
+    return torch.cat(parts, -1) if len(parts) > 1 else parts[0]
 
 
 class HandFeatures(nn.Module):
@@ -182,6 +217,7 @@ class HandFeatures(nn.Module):
     def __init__(self, global_hand: bool = True, ihf: bool = True, ihf_joints: int = 8, with_distance: bool = True) -> None:
         super().__init__()
         self.global_hand, self.ihf, self.k, self.with_distance = bool(global_hand), bool(ihf), int(ihf_joints), bool(with_distance)
+        self.use_compiled = False  #: use the torch.compile'd per-ray features (training only; ddfho.model.compiled)
 
     @property
     def out_dim(self) -> int:
@@ -194,16 +230,16 @@ class HandFeatures(nn.Module):
 
         No gradient flows (the features are functions of the inputs only).
         """
+        if not (self.global_hand or self.ihf):
+            return None
         with torch.autocast(rays_o.device.type, enabled=False):  # geometry in the inputs' precision
             inv = invert_transform(joint_frames_n)
-            parts = []
-            if self.global_hand:
-                parts.append(flat_global_hand_feature(rays_o, rays_d, image, inv))
-            if self.ihf:
-                parts.append(flat_local_hand_feature(rays_o, rays_d, image, joints_n, inv, self.k, self.with_distance))
-        if not parts:
-            return None
-        return torch.cat(parts, -1) if len(parts) > 1 else parts[0]
+            tables = hand_tables(joints_n) if self.ihf else None
+            if self.use_compiled:
+                return compiled(per_ray_hand_features)(rays_o, rays_d, image, inv, tables, self.global_hand, self.ihf,
+                                                       self.k, self.with_distance, True)
+            return per_ray_hand_features(rays_o, rays_d, image, inv, tables, self.global_hand, self.ihf, self.k,
+                                         self.with_distance, False)
 
     def forward(self, rays_o: torch.Tensor, rays_d: torch.Tensor, joints_n: torch.Tensor,
                 joint_frames_n: torch.Tensor) -> torch.Tensor | None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from ddfho.errors import DdfhoError
@@ -35,6 +36,44 @@ class SkipMLP(nn.Module):
             if i == self.skip_layer:
                 h = torch.cat((h, skip), -1)
             h = self.act(layer(h))
+            if i == self.early_layer:
+                early = h
+        return h, early
+
+    def forward_parts(self, parts: list[torch.Tensor], skip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``forward(torch.cat(parts, -1), skip)`` for 2-D parts (N, d_i), the same function and parameters.
+
+        The first layer multiplies the parts that need no gradient (together) and each part that
+        does by their own columns of its weight, and the skip layer multiplies the skip input by
+        its own columns, so no gradient is formed for inputs that need none (in training only the
+        image features need one) and the concatenations are not differentiated.
+        """
+        first = self.layers[0]
+        cols, start = [], 0
+        for p in parts:
+            cols.append(slice(start, start + p.shape[-1]))
+            start += p.shape[-1]
+        plain = [i for i, p in enumerate(parts) if not p.requires_grad]
+        if len(plain) == len(parts) or self.skip_layer == 1:
+            return self.forward(torch.cat(parts, -1), skip)
+        h = None
+        if plain:
+            x = torch.cat([parts[i] for i in plain], -1) if len(plain) > 1 else parts[plain[0]]
+            w = torch.cat([first.weight[:, cols[i]] for i in plain], 1) if len(plain) > 1 else first.weight[:, cols[plain[0]]]
+            h = torch.addmm(first.bias, x, w.t())
+        for i, p in enumerate(parts):
+            if p.requires_grad:
+                h = torch.addmm(first.bias if h is None else h, p, first.weight[:, cols[i]].t())
+        h, early = self.act(h), None
+        if self.early_layer == 1:
+            early = h
+        for i, layer in enumerate(self.layers[1:], start=2):
+            if i == self.skip_layer:
+                width = h.shape[-1]
+                h = torch.addmm(torch.addmm(layer.bias, skip, layer.weight[:, width:].t()), h, layer.weight[:, :width].t())
+            else:
+                h = F.linear(h, layer.weight, layer.bias)
+            h = self.act(h)
             if i == self.early_layer:
                 early = h
         return h, early

@@ -44,7 +44,8 @@ from ddfho.errors import DdfhoError
 from ddfho.geometry.camera import pixel_to_grid
 from ddfho.geometry.frames import transform_points
 from ddfho.geometry.rays import ImageRay, image_ray
-from ddfho.model.feature_table import FeatureTable, feature_table, sample_table
+from ddfho.model.compiled import compiled
+from ddfho.model.feature_table import FeatureTable, bilinear_taps, feature_table, sample_rows
 
 
 class RayProjection(NamedTuple):
@@ -145,6 +146,22 @@ def project_rays(rays_o: torch.Tensor, rays_d: torch.Tensor, K: torch.Tensor, no
                          ImageRay(*(shape(t) for t in proj.image)))
 
 
+def ray_taps(table: FeatureTable, rays_o: torch.Tensor, rays_d: torch.Tensor, image: torch.Tensor, K: torch.Tensor,
+             norm_to_cam: torch.Tensor, width: int, height: int, length: float, num_points: int,
+             segment: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The feature-table taps of the K_l samples along each ray's 2-D image (no gradient).
+
+    Rays (N, 3) of images ``image`` (N,) long; K (B, 3, 3), norm_to_cam (B, 4, 4) per image; the
+    rest as :func:`project_flat_rays`. Returns ``(rows (N K_l, 4 L) long, weights (N K_l, 4 L),
+    degenerate (N,) bool)``: :func:`~ddfho.model.feature_table.bilinear_taps` of the samples,
+    sample-major within each ray (the first of a ray's K_l samples is p).
+    """
+    n, kl = rays_o.shape[0], int(num_points)
+    proj = project_flat_rays(rays_o, rays_d, K[image], norm_to_cam[image], width, height, length, kl, segment)
+    rows, weights = bilinear_taps(table, proj.grid_l.reshape(n * kl, 2), image[:, None].expand(n, kl).reshape(n * kl))
+    return rows, weights, proj.degenerate
+
+
 def single_query_attention(attn: nn.MultiheadAttention, query: torch.Tensor, keys: torch.Tensor) -> torch.Tensor:
     """``attn(query[:, None], keys, keys)[0][:, 0]`` for one query per row, reassociated (module docstring).
 
@@ -169,6 +186,77 @@ def single_query_attention(attn: nn.MultiheadAttention, query: torch.Tensor, key
     return attn.out_proj(o)
 
 
+def ray_attention(attn: nn.MultiheadAttention, keys: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
+    """F2D = ``F_p + keep * single_query_attention(attn, F_p, keys)`` with ``F_p = keys[:, 0]``.
+
+    Args:
+        attn: the (batch_first) module whose parameters are used.
+        keys: (N, K_l, C) the samples along each 2-D ray, the first of them p.
+        keep: (N,) 1 where the attention term counts, 0 for degenerate rays.
+
+    Returns:
+        (N, C). Outside autocast this is one autograd node (:class:`_RayAttention`) with a
+        hand-written backward: the same products as autograd's, without the (N, K_l, C) zero
+        fill and sum autograd spends on the gradient of ``keys[:, 0]`` and with the keys' two
+        gradient terms formed by one product.
+    """
+    if torch.is_autocast_enabled(keys.device.type):
+        f_p = keys[:, 0]
+        return f_p + single_query_attention(attn, f_p, keys) * keep[:, None]
+    return _RayAttention.apply(keys, keep, attn.in_proj_weight, attn.in_proj_bias, attn.out_proj.weight,
+                               attn.out_proj.bias, attn.num_heads)
+
+
+class _RayAttention(torch.autograd.Function):
+    """:func:`ray_attention`, forward and backward written out (shapes: N rays, K keys, C channels,
+    H heads of hd = C / H channels)."""
+
+    @staticmethod
+    def forward(ctx, keys, keep, w_in, b_in, w_out, b_out, heads: int):
+        n, _, c = keys.shape
+        h = int(heads)
+        hd = c // h
+        w_q, w_k, w_v = w_in.chunk(3)
+        b_q, _, b_v = b_in.chunk(3)
+        f_p = keys[:, 0]
+        q = torch.addmm(b_q, f_p, w_q.t()).mul_(1.0 / math.sqrt(hd))  # (N, C)
+        u = torch.bmm(q.view(n, h, hd).transpose(0, 1), w_k.view(h, hd, c)).transpose(0, 1)  # (N, H, C)
+        a = torch.softmax(torch.bmm(u, keys.transpose(1, 2)), -1)  # (N, H, K)
+        g = torch.bmm(a, keys)  # (N, H, C)
+        o = torch.bmm(g.transpose(0, 1), w_v.view(h, hd, c).transpose(1, 2)).transpose(0, 1).reshape(n, c) + b_v
+        out = torch.addcmul(f_p, torch.addmm(b_out, o, w_out.t()), keep[:, None])
+        ctx.save_for_backward(keys, keep, w_in, w_out, q, u, a, g, o)
+        ctx.heads = h
+        return out
+
+    @staticmethod
+    def backward(ctx, grad):
+        keys, keep, w_in, w_out, q, u, a, g, o = ctx.saved_tensors
+        n, _, c = keys.shape
+        h = ctx.heads
+        hd = c // h
+        w_q, w_k, w_v = w_in.chunk(3)
+        grad = grad.contiguous()
+        g_att = grad * keep[:, None]  # (N, C)
+        g_w_out, g_b_out = g_att.t() @ o, g_att.sum(0)
+        g_o = (g_att @ w_out).view(n, h, hd).transpose(0, 1)  # (H, N, hd)
+        g_w_v = torch.bmm(g_o.transpose(1, 2), g.transpose(0, 1))  # (H, hd, C)
+        g_g = torch.bmm(g_o, w_v.view(h, hd, c)).transpose(0, 1)  # (N, H, C)
+        g_a = torch.bmm(g_g, keys.transpose(1, 2))  # (N, H, K)
+        g_s = a * (g_a - (g_a * a).sum(-1, keepdim=True))  # through the softmax
+        # the keys' gradient a^T g_g + g_s^T u as one product of inner size 2H
+        g_keys = torch.bmm(torch.cat((a, g_s), 1).transpose(1, 2), torch.cat((g_g, u), 1))  # (N, K, C)
+        g_u = torch.bmm(g_s, keys).transpose(0, 1)  # (H, N, C)
+        q_h = q.view(n, h, hd).transpose(0, 1)  # (H, N, hd)
+        g_w_k = torch.bmm(q_h.transpose(1, 2), g_u)  # (H, hd, C)
+        g_q = torch.bmm(g_u, w_k.view(h, hd, c).transpose(1, 2)).transpose(0, 1).reshape(n, c) * (1.0 / math.sqrt(hd))
+        f_p = keys[:, 0]
+        g_keys[:, 0] += torch.addmm(grad, g_q, w_q)  # F_p: the residual and the query
+        g_w_in = torch.cat((g_q.t() @ f_p, g_w_k.reshape(c, c), g_w_v.reshape(c, c)))
+        g_b_in = torch.cat((g_q.sum(0), torch.zeros_like(g_b_out), g_o.sum(1).reshape(c)))
+        return g_keys, None, g_w_in, g_b_in, g_w_out, g_b_out, None
+
+
 class RayFeatureAggregation(nn.Module):
     """F2D per ray: ``forward(pyramid, rays_o, rays_d, K, norm_to_cam, width, height) -> (B, R, C)``
     for rays (B, R, 3); :meth:`flat` for rays of several images in one list.
@@ -188,6 +276,7 @@ class RayFeatureAggregation(nn.Module):
         self.feature_dim, self.rfa, self.num_points, self.length = int(feature_dim), bool(rfa), int(num_points), float(length)
         self.segment = segment
         self.attn = nn.MultiheadAttention(self.feature_dim, int(num_heads), batch_first=True) if self.rfa else None
+        self.use_compiled = False  #: use the torch.compile'd ray_taps (training only; ddfho.model.compiled)
 
     @property
     def out_dim(self) -> int:
@@ -200,17 +289,13 @@ class RayFeatureAggregation(nn.Module):
         n = rays_o.shape[0]
         kl = self.num_points if self.rfa else 1
         with torch.no_grad(), torch.autocast(rays_o.device.type, enabled=False):
-            proj = project_flat_rays(rays_o, rays_d, K[image], norm_to_cam[image], width, height, self.length, kl,
-                                     self.segment)
-            grid = proj.grid_l.reshape(n * kl, 2)
-            img = image[:, None].expand(n, kl).reshape(n * kl)
-        f_l = sample_table(table, grid, img).reshape(n, kl, -1)  # (N, K_l, C)
-        f_p = f_l[:, 0]
+            taps = compiled(ray_taps) if self.use_compiled else ray_taps
+            rows, weights, degenerate = taps(table, rays_o, rays_d, image, K, norm_to_cam, width, height, self.length,
+                                             kl, self.segment)
+        f_l = sample_rows(table, rows, weights).reshape(n, kl, -1)  # (N, K_l, C)
         if not self.rfa:
-            return f_p
-        att = single_query_attention(self.attn, f_p, f_l)
-        keep = (~proj.degenerate).to(att.dtype)[:, None]
-        return f_p + att * keep
+            return f_l[:, 0]
+        return ray_attention(self.attn, f_l, (~degenerate).to(f_l.dtype))
 
     def forward(self, pyramid: list[torch.Tensor], rays_o: torch.Tensor, rays_d: torch.Tensor, K: torch.Tensor,
                 norm_to_cam: torch.Tensor, width: int, height: int) -> torch.Tensor:
