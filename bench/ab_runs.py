@@ -47,13 +47,21 @@ VARIANTS = {
     "near-miss-chord": ("+ RFA on the ray's chord, clipped to the crop", ["model.rfa_segment=chord", NEAR_MISS]),
     "cosine": ("+ warm-up 100 steps, cosine decay to 5 % of lr",
                ["model.rfa_segment=chord", NEAR_MISS, *COSINE]),
+    "cosine-w50": ("+ warm-up 50 steps, cosine decay to 5 % of lr (for runs of about 1,000 steps)",
+                   ["model.rfa_segment=chord", NEAR_MISS, "train.lr_schedule=cosine", "train.warmup_steps=50",
+                    "train.lr_final=0.05"]),
+    "chord-16x512": ("near-miss-chord with 16 objects x 512 rays (+128 pairs) per step instead of 8 x 1024 (+256)",
+                     ["model.rfa_segment=chord", NEAR_MISS, "train.batch_size=16", "data.rays_per_object=512",
+                      "data.sym_pairs_per_object=128"]),
     "cosine-16x512": ("+ 16 objects x 512 rays (+128 pairs) per step instead of 8 x 1024 (+256)",
                       ["model.rfa_segment=chord", NEAR_MISS, *COSINE, "train.batch_size=16",
                        "data.rays_per_object=512", "data.sym_pairs_per_object=128"]),
 }
 #: decay 0.995 (a window of about 200 steps): at 0.999 a 700-step run's average would still
 #: hold half of the random initial weights (0.999 ** 700 = 0.50; 0.995 ** 700 = 0.03).
-COMMON = ["train.ema_decay=0.995", "train.num_workers=0"]
+#: Validation every 400 steps (and at the end) whatever --steps is, so a constant-rate run can be
+#: resumed to a larger --steps with the same config.
+COMMON = ["train.ema_decay=0.995", "train.num_workers=0", "train.validate_every=400", "train.val_samples=16"]
 
 
 def steps_done(run: Path) -> int:
@@ -73,7 +81,7 @@ def train_side_by_side(names: list[str], args, log: dict) -> None:
         done = steps_done(run)
         if done >= args.steps:
             continue
-        sets = [*VARIANTS[name][1], *COMMON, f"train.validate_every={args.steps}", "train.val_samples=16"]
+        sets = [*VARIANTS[name][1], *COMMON]
         cmd = [DDFHO, "train", "--config", str(ROOT / "configs" / "cpu.yaml"), "--data", str(args.data),
                "--out", str(run), "--max-steps", str(args.steps), "--quiet", *(["--resume"] if done else [])]
         for s in sets:
@@ -189,25 +197,28 @@ def main(argv=None) -> int:
     todo = []
     for name in names:
         run = args.out / name
-        todo.append((f"{name}/raw", run / "checkpoints" / "last.pt", run / "calibrated-raw.pt"))
+        todo.append((f"{name}/raw", run / "checkpoints" / "last.pt", run / f"calibrated-raw-step{args.steps}.pt"))
         if args.ema_for is None or name in args.ema_for:
-            todo.append((f"{name}/ema", ema_checkpoint(run), run / "calibrated-ema.pt"))
+            todo.append((f"{name}/ema", ema_checkpoint(run), run / f"calibrated-ema-step{args.steps}.pt"))
     calibrate_side_by_side(todo, args)
     lines = [f"A/B at {args.steps} steps, `{args.data}`, val first {args.val} samples, draft; "
              "points F@5mm / F@10mm / precision@5mm / false-per-true within 1 cm", "",
-             "| variant | weights | train s | best thr | F@5 | F@10 | P@5 | false/true | F@5 at 0.8 | P@5 at 0.8 | false/true at 0.8 |",
+             "| variant | weights | train s (sittings) | best thr | F@5 | F@10 | P@5 | false/true | F@5 at 0.8 | P@5 at 0.8 | false/true at 0.8 |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for label, _, out in todo:
         name, weights = label.split("/")
         s = scores(out)
         b, z = s["best"], s["at_0.8"]
-        lines.append(f"| {name} | {weights} | {record.get(name, {}).get('train_seconds', '-')} | {s['threshold']:.2f} | "
+        from ddfho.train import training_time
+
+        wall, sittings = training_time(args.out / name / "metrics.csv", until_step=args.steps)
+        lines.append(f"| {name} | {weights} | {wall:.0f} ({sittings}) | {s['threshold']:.2f} | "
                      f"{b['f@5mm']:.3f} | {b['f@10mm']:.3f} | {b['precision@5mm']:.3f} | {b['false_per_true_1cm']:.2f} | "
                      f"{z['f@5mm']:.3f} | {z['precision@5mm']:.3f} | {z['false_per_true_1cm']:.2f} |")
         record.setdefault(name, {})[weights] = s
     record_path.write_text(json.dumps(record, indent=1))
     text = "\n".join(lines) + "\n"
-    (args.out / "table.md").write_text(text)
+    (args.out / f"table-step{args.steps}.md").write_text(text)
     print(text)
     return 0
 

@@ -34,7 +34,9 @@ from ddfho.errors import DdfhoError
 from ddfho.quality import QUALITIES
 
 #: Thresholds tried (visibility probabilities).
-CANDIDATES = (0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.88, 0.9, 0.92, 0.94, 0.95, 0.96, 0.97, 0.98, 0.99)
+#: Models trained on many near-miss rays can be under-confident early in training, so the
+#: range reaches down to 0.2 (an A/B run at 400 steps peaked at the former lowest, 0.5).
+CANDIDATES = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.88, 0.9, 0.92, 0.94, 0.95, 0.96, 0.97, 0.98, 0.99)
 #: Reconstruction's threshold when a model carries none.
 DEFAULT_THRESHOLD = 0.8
 #: "Near the surface" for the false-to-true hit ratio: 1 cm, normalised units.
