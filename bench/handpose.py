@@ -7,7 +7,10 @@ detector stage, keypoint errors of the fitted hand against the true hand.
 Runs exactly what ``ddfho hand detect --image S/rgb.png --camera cam.json`` runs (the
 camera K of the sample's metadata) on every finished sample.  Errors: mean over the 21
 keypoints, root-relative (both hands' wrists at the origin) and absolute, millimetres;
-2-D: detected landmarks against the true 2-D keypoints, pixels.  ``--no-net`` leaves
+2-D: detected landmarks against the true 2-D keypoints, pixels.  The same run also
+reports "MediaPipe only": what the chain's MediaPipe stages found before the keypoint
+net (``HandDetector.last_mediapipe``), fitted as the chain without the net fits it
+(the same as ``--no-net``, without running MediaPipe twice).  ``--no-net`` leaves
 the keypoint net out (MediaPipe's stages only, the chain before stage "keypoint net");
 ``--split`` keeps the samples of one split (meta.json "split"), in index order.
 """
@@ -36,6 +39,7 @@ def main(argv=None) -> int:
     from ddfho.data.transforms import load_rgb
     from ddfho.errors import DdfhoError
     from ddfho.handpose.detect import STAGES, HandDetector
+    from ddfho.handpose.fit import fit_hand
     from ddfho.handpose.photo import pose_record
 
     samples = sorted(p for p in (Path(args.data) / "samples").iterdir()
@@ -66,6 +70,13 @@ def main(argv=None) -> int:
                        detected_2d_px=float(np.linalg.norm(det2 - true2, axis=1).mean()),
                        fit_reprojection_px=rec["detector"]["reprojection_px"])
         row["seconds"] = time.perf_counter() - t
+        mp = detector.last_mediapipe
+        row["mediapipe_found"] = mp is not None
+        if mp is not None and row.get("keypoints_from") == "mediapipe":  # the chain's own fit of them
+            row["mediapipe_rootrel_mm"] = row["rootrel_mm"]
+        elif mp is not None and not args.no_net:
+            k3 = fit_hand(mp.keypoints_2d, K, world=mp.world, side=mp.side).keypoints_3d
+            row["mediapipe_rootrel_mm"] = 1e3 * float(np.linalg.norm((k3 - k3[0]) - (true3 - true3[0]), axis=1).mean())
         rows.append(row)
         print(json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
     found = [r for r in rows if r["found"]]
@@ -81,6 +92,11 @@ def main(argv=None) -> int:
     print(f"root-relative keypoint error: mean {mean('rootrel_mm'):.1f} mm, median {med('rootrel_mm'):.1f} mm, "
           f"{within}/{n} samples found and within 15 mm; absolute: median {med('abs_mm'):.1f} mm; "
           f"detected 2-D: median {med('detected_2d_px'):.1f} px; {(time.perf_counter() - t0) / max(n, 1):.1f} s/sample")
+    mp_rows = [r for r in rows if "mediapipe_rootrel_mm" in r]
+    if mp_rows:
+        e = np.array([r["mediapipe_rootrel_mm"] for r in mp_rows])
+        print(f"MediaPipe only (its stages, no keypoint net): {len(mp_rows)}/{n} found, root-relative error mean "
+              f"{e.mean():.1f} mm, median {np.median(e):.1f} mm, {int((e <= 15).sum())}/{n} within 15 mm")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
     return 0

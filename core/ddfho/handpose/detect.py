@@ -18,17 +18,17 @@ again (``_confirm``); the most confident few of each scale are tried.
 
 Whatever other stage finds the hand, a final ``recentre`` pass crops around the found
 landmarks (twice their extent) and keeps that result when it finds the hand again:
-the landmark model is most accurate on such a crop.  Then, with :data:`NET_REFINES`, the
-keypoint net is run around MediaPipe's hand and, when it is sure of a hand there
-(presence at least :data:`NET_MIN_SCORE`) and its keypoints lie within
-:data:`NET_AGREE` hand sizes of MediaPipe's, its 2-D and 3-D keypoints replace
-MediaPipe's (the stage keeps its name; ``notes`` say so): on our renders they are the
-more accurate (docs/handpose.md).
+the landmark model is most accurate on such a crop.  Then, with :data:`NET_REFINES` (off
+by default: decided by measurement, docs/handpose.md), the keypoint net is run around
+MediaPipe's hand and, when it is sure of a hand there (presence at least
+:data:`NET_MIN_SCORE`) and its keypoints lie within :data:`NET_AGREE` hand sizes of
+MediaPipe's, its 2-D and 3-D keypoints replace MediaPipe's (the stage keeps its name;
+``notes`` say so).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from PIL import Image
@@ -55,8 +55,10 @@ CONFIRM_CROPS = (2.0, 1.5, 2.6)  # re-centred crop sides, in landmark extents
 BLANK_STD = 2.0
 #: The keypoint net's hand counts from this presence probability on.
 NET_MIN_SCORE = 0.5
-#: Whether the keypoint net replaces MediaPipe's keypoints of a hand it agrees on.
-NET_REFINES = True
+#: Whether the keypoint net replaces MediaPipe's keypoints of a hand it agrees on.  Off:
+#: the shipped weights' keypoints are farther from the truth than MediaPipe's on our
+#: renders (docs/handpose.md, "How well it works").
+NET_REFINES = False
 #: Largest mean distance (share of MediaPipe's hand size) between the two detectors'
 #: keypoints for the net's to replace MediaPipe's.
 NET_AGREE = 0.35
@@ -145,6 +147,8 @@ class HandDetector:
     def __init__(self, landmarker: Landmarker | None = None, keypoint_net=None):
         self.landmarker = landmarker or Landmarker()
         self._net = keypoint_net
+        #: What MediaPipe's stages alone found in the last photo (before the keypoint net; None: nothing).
+        self.last_mediapipe: Detection | None = None
 
     @property
     def keypoint_net(self):
@@ -187,6 +191,7 @@ class HandDetector:
                              "showing the hand")
         tried = 0
         found = None
+        self.last_mediapipe = None
         self._small: list[Detection] = []
         if hand_box is not None:
             x0, y0, x1, y1 = hand_box
@@ -219,6 +224,7 @@ class HandDetector:
                              f"{which}{' (or change --side)' if side else ''}{hint}")
         found.tried = tried
         found = found if found.stage == "crop search" else self._recentre(image, found)
+        self.last_mediapipe = replace(found, notes=list(found.notes))
         return self._refine(image, K, found) if NET_REFINES and self.keypoint_net is not None else found
 
     def _net_hand(self, image, K, side, box) -> Detection | None:

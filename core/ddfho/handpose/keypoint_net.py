@@ -13,7 +13,7 @@ side over the focal length, so the 3-D head knows the viewing ray).  Outputs:
 
 The trunk is ResNet-18's stem and stages 1-3 (:mod:`ddfho.model.resnet`, stride 16),
 initialised by the trainer from the shipped DDF model's image encoder (trained on our
-hand-object renders); a two-step upsampling decoder with lateral connections from
+hand-object renders; the stem and stages 1-2 stay frozen); a two-step upsampling decoder with lateral connections from
 stages 1-2 gives the heatmaps (stride 4).  Right hands only: a left hand is detected in
 the mirrored photo (:class:`KeypointPredictor`).
 
@@ -90,8 +90,10 @@ class KeypointNet(nn.Module):
             raise DdfhoError(f"keypoint net input has shape {tuple(image.shape)}, expected (B, 3, {INPUT_SIZE}, "
                              f"{INPUT_SIZE})")
         x = ((image - self.mean) / self.std).contiguous(memory_format=torch.channels_last)  # faster CPU convolutions
-        f1 = self.layer1(self.stem(x))
-        f2 = self.layer2(f1)
+        frozen = not any(p.requires_grad for m in (self.stem, self.layer1, self.layer2) for p in m.parameters())
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not frozen):  # a frozen trunk needs no graph
+            f1 = self.layer1(self.stem(x))
+            f2 = self.layer2(f1)
         f3 = self.layer3(f2)
         d = self.up2(self.up1(f3) + self.lat2(f2)) + self.lat1(f1)
         heat = self.heat(d)  # (B, 21, S/4, S/4)
@@ -229,7 +231,7 @@ class KeypointPredictor:
         if side == "left":  # mirror about the principal point's column so K still holds
             image, K = _mirror(image, K)
             start = None if start is None else (2 * K[0, 2] - start[2], start[1], 2 * K[0, 2] - start[0], start[3])
-        photo = torch.from_numpy(np.ascontiguousarray(image[..., :3])).permute(2, 0, 1)[None].float() / 255.0
+        photo = torch.from_numpy(np.array(image[..., :3], dtype=np.float32)).permute(2, 0, 1)[None] / 255.0
         if start is None:
             centre, length = np.array([(w - 1) / 2, (h - 1) / 2]), float(max(h, w))
         else:

@@ -7,15 +7,19 @@ present) whose ``meta.json`` "split" is the training split, so a dataset still b
 rendered is picked up as it grows.  A batch is made on the fly from the photos kept in
 memory (uint8, 196 KB each at 256 px):
 
-- **positives**: the photo rotated about the principal point by up to ±30° (exact: an
+- **positives**: the photo rotated about the principal point (exact: an
   in-plane rotation of the image about the principal point is a rotation of the camera
   about its optical axis, so the 3-D targets rotate about z by the same angle; needs
-  fx = fy), then a square crop of 1.25-3.6 times the keypoints' extent, shifted so every
-  keypoint stays inside, resized to 128 px; colour jitter (brightness, contrast,
+  fx = fy) by up to ±20°, then a square crop of 1.6-2.5 (70 %) or 1.25-3.6 times the
+  keypoints' extent (the refining passes crop at 2, the whole photo is 1.3-3.4 times
+  the hand on our renders), shifted so every keypoint stays inside, resized to 128 px; colour jitter (brightness, contrast,
   saturation, per-channel gain), noise and blur.  No horizontal flip: the network knows
   right hands only (a left hand is run mirrored);
 - **negatives** (15 %): crops of the photos that miss the hand, uniform noise, smooth
   random colour fields: presence target 0, no keypoint loss.
+
+The trunk's stem and stages 1-2 keep the shipped DDF encoder's weights (frozen,
+:data:`FROZEN`); stage 3, the decoder and the heads train (AdamW).
 
 Loss (positives): L1 of the soft-argmax keypoints (in 128-px crop pixels) + 0.5 x the
 heatmaps' cross-entropy against a Gaussian (sigma one cell) + L1 of the root-relative
@@ -44,8 +48,10 @@ from ddfho.handpose.keypoint_net import (INPUT_SIZE, WEIGHTS_FORMAT, WEIGHTS_VER
 from ddfho.io_utils import atomic_path
 
 NEG_SHARE = 0.15
-ROTATION = math.radians(30)
+ROTATION = math.radians(20)
 SCALE_RANGE = (1.25, 3.6)
+#: Share of crops drawn near the refining passes' scale (:data:`~ddfho.handpose.keypoint_net.CROP_FACTOR`).
+REFINE_SCALE_SHARE, REFINE_SCALE_RANGE = 0.7, (1.6, 2.5)
 VAL_SAMPLES = 48
 RUN_FORMAT = "ddfho-hand-keypoints-run"
 
@@ -57,6 +63,8 @@ def finished_samples(data: Path, split: str, known: dict) -> list[str]:
         raise DdfhoError(f"{data} has no samples/ folder; pass a folder written by `ddfho synth`")
     names = []
     for d in sorted(root.iterdir()):
+        if d.name.startswith("."):  # a sample being written (renamed into place when finished)
+            continue
         if d.name not in known:
             if not ((d / "meta.json").is_file() and (d / "rays.npz").is_file()):
                 continue
@@ -147,7 +155,8 @@ def make_batch(rng: np.random.Generator, cache: SampleCache, names: list[str], b
         q = (kp2 - pivot) @ rot2.T + pivot  # keypoints in the rotated photo
         lo, hi = q.min(0), q.max(0)
         extent = float((hi - lo).max())
-        side = extent * math.exp(rng.uniform(*np.log(SCALE_RANGE)))
+        scales = REFINE_SCALE_RANGE if rng.random() < REFINE_SCALE_SHARE else SCALE_RANGE
+        side = extent * math.exp(rng.uniform(*np.log(scales)))
         slack = np.maximum(side - (hi - lo), 0) / 2
         centre = (lo + hi) / 2 + rng.uniform(-1, 1, 2) * slack * 0.9
         grid = crop_grid(torch.tensor(centre[None], dtype=torch.float32), torch.tensor([side], dtype=torch.float32),
