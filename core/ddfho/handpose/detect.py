@@ -234,6 +234,8 @@ class HandDetector:
                         source="keypoint net", weight_3d=NET_WEIGHT_3D)
         if hand.score < NET_MIN_SCORE or det.size_px < MIN_HAND_PX:
             return None
+        det.notes.append(f"found by the keypoint net (presence {hand.score:.2f}) after MediaPipe found nothing; "
+                         "its keypoints are rough (docs/handpose.md): check the overlay")
         return det
 
     def _refine(self, image, K, found: Detection) -> Detection:
