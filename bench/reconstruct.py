@@ -7,7 +7,7 @@ depth-fusion meshing and the earlier voxel closing timed side by side in one run
 Per sample of the dataset's test (else train) split and per meshing (each with its own
 query rays: the fusion's object-centred views, the closing's full-ball grids): building
 the inputs (crop, hand frames, the hand's mesh), encoding the image, querying the DDF,
-meshing (with the hand cut-back), and the total; then the median of each.  Also the
+meshing (the point cloud, the fusion and the hand cut-back), and the total; then the median of each.  Also the
 volume of the mesh inside the hand's mesh before and after the cut-back (cm³), the
 faces, and the CPU seconds per sample (``time.process_time``: far less sensitive than
 wall time to other jobs on a shared machine).  Without a checkpoint a randomly initialised model of the config is timed (its
@@ -81,7 +81,7 @@ def main() -> None:
             try:
                 if meshing == "fusion":
                     mesh = mesh_from_views(grids, vis, dist, resolution=rec.resolution, threshold=rec.threshold,
-                                           hand=hand, max_faces=rec.max_faces)
+                                           hand=hand, max_faces=rec.max_faces, points=rec._points(grids, vis, dist))
                 else:
                     mesh = mesh_from_points(rec._points(grids, vis, dist), resolution=rec.resolution)
             except DdfhoError as exc:
@@ -101,7 +101,7 @@ def main() -> None:
             if meshing == "fusion":
                 extra["pen_after"].append(penetration_volume(mesh.vertices, mesh.faces, *hand, step) * scale_cm3)
                 before = mesh_from_views(grids, vis, dist, resolution=rec.resolution, threshold=rec.threshold,
-                                         max_faces=rec.max_faces)
+                                         max_faces=rec.max_faces, points=rec._points(grids, vis, dist))
                 extra["pen_before"].append(penetration_volume(before.vertices, before.faces, *hand, step) * scale_cm3)
             else:
                 extra["pen_closing"].append(penetration_volume(mesh.vertices, mesh.faces, *hand, step) * scale_cm3)

@@ -100,6 +100,37 @@ def test_a_stray_hit_is_outvoted():
     assert np.linalg.norm(m.vertices, axis=1).max() < 0.45  # nothing but the sphere
 
 
+def test_a_part_only_some_views_see_is_kept_from_the_points():
+    # a sphere with a thin fin; five of the 16 views see the fin, the others see
+    # through it (their rays answer as for the sphere alone): the vote carves it away
+    sphere = SHAPES["sphere"]()
+    fin = trimesh.creation.box((0.3, 0.3, 0.03))
+    fin.apply_translation([0.5, 0.0, 0.0])
+    gt = trimesh.util.concatenate([sphere, fin])
+    grids, vis, dist = exact_ddf(gt)
+    hit_s, dist_s = RayCaster(sphere)(grids.origins, grids.directions)
+    view = np.repeat(np.arange(len(grids.dirs)), grids.mask.reshape(len(grids.dirs), -1).sum(1))
+    blind = ~np.isin(view, [0, 3, 6, 9, 12])
+    vis[blind], dist[blind] = hit_s[blind].astype(float), dist_s[blind]
+    hit = vis > 0.5
+    points = grids.origins[hit] + dist[hit, None] * grids.directions[hit]
+    h = _voxel(grids, vis, dist, 64)
+    without = mesh_from_views(grids, vis, dist, resolution=64, threshold=0.5)
+    kept = mesh_from_views(grids, vis, dist, resolution=64, threshold=0.5, points=points)
+    on_fin = sample_surface(fin, n=3000, seed=0)
+    on_fin = on_fin[on_fin[:, 0] > 0.45]  # the part that sticks out of the sphere
+    d_without = trimesh.Trimesh(without.vertices, without.faces).nearest.on_surface(on_fin)[1]
+    d_kept = trimesh.Trimesh(kept.vertices, kept.faces).nearest.on_surface(on_fin)[1]
+    assert np.percentile(d_without, 75) > 3 * h, np.percentile(d_without, 75) / h  # carved away
+    assert np.percentile(d_kept, 75) < 1.5 * h, np.percentile(d_kept, 75) / h  # kept from the points
+    assert is_closed_manifold(kept.faces)
+    # where the views agree the points change nothing
+    below = sample_surface(sphere, n=3000, seed=1)
+    below = below[below[:, 0] < 0.0]
+    d_below = trimesh.Trimesh(kept.vertices, kept.faces).nearest.on_surface(below)[1]
+    assert np.percentile(d_below, 95) < h
+
+
 def test_the_object_is_cut_back_where_it_enters_the_hand():
     gt = SHAPES["box"]()
     hand = trimesh.creation.icosphere(4, radius=0.15)

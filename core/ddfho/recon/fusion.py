@@ -37,6 +37,12 @@ is closed.  Stray hits of one view are outvoted by the views that see through th
 a stray miss of one ray carves at most a thin tunnel, which the hygiene step
 (:mod:`ddfho.recon.hygiene`) and the smoothing mostly close.
 
+Where the views disagree more than that (a part some views hit and others see
+through), the vote can carve away a part the DDF's point cloud holds; given that point
+cloud, the points more than 8 mm (and two voxels) outside the fused solid are added back as a
+thin slab around them (:func:`keep_uncovered_points`), so the mesh covers what its
+points cover.
+
 Limits: details smaller than about a voxel or than the rays' spacing are lost;
 concavities no view looks into (a deep narrow cavity) are filled; where the model is
 unsure, the vote follows the majority of views, not the photo.
@@ -52,7 +58,7 @@ from scipy import ndimage
 
 from ddfho.errors import DdfhoError
 
-__all__ = ["ViewGrids", "view_grids", "fuse_views", "FusedField", "MIN_HITS"]
+__all__ = ["ViewGrids", "view_grids", "fuse_views", "FusedField", "MIN_HITS", "keep_uncovered_points"]
 
 #: Fewest visible hits the fusion accepts (fewer: the model saw no object).
 MIN_HITS = 20
@@ -292,9 +298,50 @@ def _with_neighbours(points: np.ndarray, radius: float, k: int) -> np.ndarray:
     return points[np.isfinite(d[:, k])]
 
 
+def keep_uncovered_points(values: np.ndarray, origin: np.ndarray, h: float, points: np.ndarray,
+                          far: float = 2.0, radius: float = 1.0,
+                          smooth_sigma: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
+    """``values`` (X, Y, Z), the fused field (negative inside, voxel ``h``, voxel (0, 0, 0)
+    at ``origin``), with the ``points`` (M, 3) that lie more than ``far`` voxels outside
+    its solid added back as a slab of half thickness ``radius`` voxels around them.
+
+    Where the views disagree about a part (a bowl's wall, a flat phone seen edge-on),
+    the votes of the views that see through it can carve it away although the DDF's
+    point cloud holds it; the Chamfer distance is two-sided, so a part the mesh drops
+    costs more than the points it comes from.  The slab value is ``(d - radius) / 3``
+    (``d``: voxels to the nearest such point; the fused field's scale, 1 = 3 voxels),
+    smoothed like the field and joined by ``min`` (a union of solids).  Points inside
+    the solid or near its surface change nothing.  Returns (the field, a bool mask of
+    the added points' voxels), so that the hygiene keeps a part the points hold even
+    when it is small and apart from the rest.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    dims = np.array(values.shape)
+    idx = np.round((points - origin) / h).astype(int)
+    # the padding (two voxels all round) stays free, so the level set stays closed
+    ok = np.all((idx >= 2) & (idx <= dims - 3), axis=1)
+    idx = idx[ok]
+    inside = values < 0
+    none = np.zeros(values.shape, dtype=bool)
+    if not len(idx):
+        return values, none
+    if inside.any():
+        d_out = ndimage.distance_transform_edt(~inside)  # voxels to the solid
+        idx = idx[d_out[tuple(idx.T)] > far]
+        if not len(idx):
+            return values, none
+    mark = np.ones(values.shape, dtype=bool)
+    mark[tuple(idx.T)] = False
+    slab = np.clip((ndimage.distance_transform_edt(mark) - radius) / 3.0, -1.0, 1.0)
+    if smooth_sigma > 0:
+        slab = ndimage.gaussian_filter(slab, float(smooth_sigma))
+    return np.minimum(values, slab.astype(values.dtype)), ~mark
+
+
 def mesh_from_views(grids: ViewGrids, vis, dist, resolution: int = 96, threshold: float = 0.5,
                     smooth_sigma: float = 0.75, hand=None, max_faces: int | None = None,
-                    min_component_fraction: float = 0.1, **fusion):
+                    min_component_fraction: float = 0.1, points=None, cover: float = 2.0,
+                    cover_min: float = 0.04, slab: float = 0.6, **fusion):
     """Closed, outward-wound mesh of the DDF asked on ``grids`` (normalised frame).
 
     vis, dist: (N,) visibility probability and distance of each query ray;
@@ -302,7 +349,11 @@ def mesh_from_views(grids: ViewGrids, vis, dist, resolution: int = 96, threshold
     visibility of a hit; smooth_sigma: Gaussian smoothing of the fused field (voxels);
     hand: optional (vertices (V, 3), faces (F, 3)) of the hand in the same frame: the
     object is cut back to the hand's skin where it enters it; max_faces: decimate to at
-    most this many faces.  Returns :class:`ddfho.recon.meshing.SurfaceMesh`.  Raises
+    most this many faces; points: optional (M, 3) the DDF's point cloud (same frame):
+    those more than ``cover`` voxels and ``cover_min`` (normalised units; 0.04 = 8 mm in
+    the hand's normalised frame) outside the fused solid are kept as a slab of half
+    thickness ``slab`` ray spacings (at least a voxel) (:func:`keep_uncovered_points`).
+    Returns :class:`ddfho.recon.meshing.SurfaceMesh`.  Raises
     DdfhoError when fewer than :data:`MIN_HITS` rays hit.
     """
     from skimage.measure import marching_cubes
@@ -333,9 +384,13 @@ def mesh_from_views(grids: ViewGrids, vis, dist, resolution: int = 96, threshold
     values = field.values
     if smooth_sigma > 0:
         values = ndimage.gaussian_filter(values, float(smooth_sigma))
+    kept = None
+    if points is not None and cover is not None:
+        values, kept = keep_uncovered_points(values, field.origin, h, points, far=max(cover, cover_min / h),
+                                       radius=max(1.0, slab * grids.spacing / h), smooth_sigma=smooth_sigma)
     if hand is not None:
         values = carve_hand(values, field.origin, h, np.asarray(hand[0]), np.asarray(hand[1]), truncation=3.0 * h)
-    values = clean_solid(values, min_component_fraction)
+    values = clean_solid(values, min_component_fraction, keep=kept)
     if not values.min() < 0:
         raise DdfhoError("the fused DDF has no inside; the model's hits do not agree on an object")
     verts, faces, _, _ = marching_cubes(values, 0.0, spacing=(h, h, h), gradient_direction="ascent",

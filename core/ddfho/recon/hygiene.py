@@ -29,9 +29,11 @@ __all__ = ["clean_solid", "carve_hand", "finish_mesh", "is_closed_manifold", "pe
            "signed_distance_to_hand", "hand_mesh_normalised"]
 
 
-def clean_solid(field: np.ndarray, min_fraction: float = 0.1) -> np.ndarray:
+def clean_solid(field: np.ndarray, min_fraction: float = 0.1, keep: np.ndarray | None = None) -> np.ndarray:
     """``field`` (X, Y, Z), negative inside, with small inside components removed and
-    enclosed outside pockets filled.  Raises DdfhoError when nothing is inside."""
+    enclosed outside pockets filled; a component holding a voxel of ``keep`` (bool,
+    the field's shape: e.g. where the DDF's point cloud puts a part) stays whatever its
+    size.  Raises DdfhoError when nothing is inside."""
     inside = field < 0
     labels, n = ndimage.label(inside, structure=np.ones((3, 3, 3)))
     if n == 0:
@@ -42,6 +44,9 @@ def clean_solid(field: np.ndarray, min_fraction: float = 0.1) -> np.ndarray:
         sizes = np.bincount(labels.ravel())[1:]
         drop = np.zeros(n + 1, dtype=bool)
         drop[1:] = sizes < min_fraction * sizes.max()
+        if keep is not None:
+            drop[np.unique(labels[keep & inside])] = False
+        drop[0] = False
         gone = drop[labels]
         out[gone] = np.abs(out[gone]) + 1e-3
         inside &= ~gone

@@ -273,7 +273,7 @@ class Reconstructor:
             points_n = self._points(grids, vis, dist)
             if self.meshing == "fusion":
                 mesh = mesh_from_views(grids, vis, dist, resolution=self.resolution, threshold=self.threshold,
-                                       hand=hand, max_faces=self.max_faces)
+                                       hand=hand, max_faces=self.max_faces, points=points_n)
             else:
                 mesh = mesh_from_points(points_n, resolution=self.resolution)
         n2c = item[keys.NORM_TO_CAM].double().numpy()
