@@ -11,8 +11,10 @@ later session) goes on where the last run stopped; finished stages are skipped. 
 commands are printed as they run and recorded in RUNS/recipe.json for
 docs/BENCHMARKS.md.  Stages: data, rays, train-ddf, train-sdf, calibrate, eval-ddf,
 eval-sdf, eval-noise, ablations, compare, export, examples.  Trainings run two side by
-side, one torch thread each, and so do evaluations.  The budget (``--steps``) is fixed
-for a run: the learning rate decays over it (configs/cpu.yaml).
+side, one torch thread each, and so do evaluations.  DDF-HO is calibrated, evaluated and
+exported with its raw weights or its weight average (configs/cpu.yaml keeps one),
+whichever scores higher on val.  The learning rate of configs/cpu.yaml is constant, so a
+larger ``--steps`` resumes both trainings.
 
 When ``runs/`` was lost but ``data/`` is re-rendered (bit-identical), the DDF-HO run
 starts again from the shipped model's weights (``ddfho train --init``) if that model
@@ -98,9 +100,39 @@ def _eval_dir(run: Path, name: str = "eval-test") -> Path:
     return run / f"{name}-step{_steps_done(run)}"
 
 
-def _calibrated(run: Path) -> Path:
-    """The run's last.pt with its val-calibrated threshold (written by the calibrate stage)."""
-    return run / "checkpoints" / f"calibrated-step{_steps_done(run)}.pt"  # beside last.pt: export reads metrics.csv
+def _calibrated(run: Path, weights: str = "raw") -> Path:
+    """The run's last.pt (``weights`` "raw") or its weight average ("ema") with its
+    val-calibrated threshold (written by the calibrate stage)."""
+    return run / "checkpoints" / f"calibrated-{weights}-step{_steps_done(run)}.pt"  # beside last.pt: export reads metrics.csv
+
+
+def _ema_checkpoint(run: Path) -> Path | None:
+    """last.pt with the weight average as its model (None when the run keeps none)."""
+    import torch
+
+    from ddfho.checkpoint import read_checkpoint
+    from ddfho.io_utils import atomic_path
+
+    dst = run / "checkpoints" / f"ema-step{_steps_done(run)}.pt"
+    if dst.is_file():
+        return dst
+    data = read_checkpoint(run / "checkpoints" / "last.pt")
+    if "ema" not in data.get("extra", {}):
+        return None
+    data["model"] = data["extra"].pop("ema")["weights"]
+    data["extra"]["weights"] = "ema"
+    data.pop("optimizer", None)
+    with atomic_path(dst) as tmp:
+        torch.save(data, tmp)
+    return dst
+
+
+def _chosen(run: Path) -> Path:
+    """The run's calibrated raw or weight-average checkpoint, whichever scores higher on val."""
+    found = [c for c in (_calibrated(run, "raw"), _calibrated(run, "ema")) if c.is_file()]
+    if not found:
+        raise SystemExit(f"{run} has no calibrated checkpoint; run the calibrate stage first")
+    return max(found, key=_val_f5)
 
 
 def _val_f5(checkpoint: Path) -> float:
@@ -183,16 +215,19 @@ def main(argv=None) -> int:
                 trains.append((_train_cmd(cfg, data, run, args.steps, sets, init), f"train-{kind}"))
         if trains:
             _run_together(trains, log)
-        if "calibrate" in stages:
-            jobs = [(_calibrate_cmd(ddf / "checkpoints" / "last.pt", data, _calibrated(ddf), args.val_limit), "calibrate")]
-            shipped_cal = runs / "shipped-calibrated.pt"  # the shipped model on the same val samples
-            jobs.append((_calibrate_cmd(SHIPPED, data, shipped_cal, args.val_limit), "calibrate-shipped"))
-            jobs = [j for j, out in zip(jobs, (_calibrated(ddf), shipped_cal)) if not out.is_file()]
-            if jobs:
-                _run_together(jobs, log)
+        if "calibrate" in stages:  # raw weights, weight average and the shipped model on the same val samples
+            shipped_cal = runs / "shipped-calibrated.pt"
+            todo = [(ddf / "checkpoints" / "last.pt", _calibrated(ddf, "raw"), "calibrate"),
+                    (_ema_checkpoint(ddf), _calibrated(ddf, "ema"), "calibrate-ema"),
+                    (SHIPPED, shipped_cal, "calibrate-shipped")]
+            jobs = [(_calibrate_cmd(src, data, out, args.val_limit), stage) for src, out, stage in todo
+                    if src is not None and not out.is_file()]
+            for i in range(0, len(jobs), 2):
+                _run_together(jobs[i:i + 2], log)
         evals = []  # named after the checkpoints the trainings just left
-        for kind, ckpt in (("ddf", _calibrated(ddf)), ("sdf", sdf / "checkpoints" / "last.pt")):
+        for kind in ("ddf", "sdf"):
             out = _eval_dir(runs / f"long-{kind}")
+            ckpt = _chosen(ddf) if kind == "ddf" and f"eval-{kind}" in stages else sdf / "checkpoints" / "last.pt"
             if f"eval-{kind}" in stages and not (out / "report.json").is_file():
                 evals.append(([*DDFHO, "evaluate", "--checkpoint", str(ckpt), "--data", str(data), "--split", "test",
                                "--quality", args.quality, "--out", str(out), "--quiet"], f"eval-{kind}"))
@@ -203,7 +238,7 @@ def main(argv=None) -> int:
             for sigma in ("0.1", "0.5"):
                 out = _eval_dir(ddf, f"eval-test-noise{sigma}")
                 if not (out / "report.json").is_file():
-                    noisy.append(([*DDFHO, "evaluate", "--checkpoint", str(_calibrated(ddf)), "--data", str(data),
+                    noisy.append(([*DDFHO, "evaluate", "--checkpoint", str(_chosen(ddf)), "--data", str(data),
                                    "--split", "test", "--quality", args.quality, "--pose-noise", sigma,
                                    "--limit", str(args.noise_limit), "--out", str(out), "--quiet"], "eval-noise"))
             if noisy:
@@ -238,16 +273,18 @@ def main(argv=None) -> int:
                       "--markdown", str(runs / "ablations.md")], log, "compare-ablations")
         if "export" in stages:
             steps = _steps_done(ddf)
-            new, old = _val_f5(_calibrated(ddf)), _val_f5(runs / "shipped-calibrated.pt")
-            verdict = {"val_points_f5": {"new": round(new, 4), "shipped": round(old, 4)}, "steps": steps}
+            chosen = _chosen(ddf)
+            new, old = _val_f5(chosen), _val_f5(runs / "shipped-calibrated.pt")
+            verdict = {"val_points_f5": {"new": round(new, 4), "shipped": round(old, 4)}, "steps": steps,
+                       "weights": chosen.name}
             if new <= old:
                 verdict["exported"] = False
                 print(f"[export] not exported: val points F@5mm {new:.3f} does not beat the shipped model's {old:.3f}")
             else:
                 from ddfho.checkpoint import read_checkpoint
 
-                batch = int(read_checkpoint(_calibrated(ddf))["config"]["train"]["batch_size"])
-                _run([*DDFHO, "model", "export", "--checkpoint", str(_calibrated(ddf)), "-o", str(SHIPPED),
+                batch = int(read_checkpoint(chosen)["config"]["train"]["batch_size"])
+                _run([*DDFHO, "model", "export", "--checkpoint", str(chosen), "-o", str(SHIPPED),
                       "--info", f"command=ddfho train --config configs/cpu.yaml --data {args.data} --out runs/long-ddf "
                                 f"--max-steps {args.steps}",
                       "--info", f"data={data_command}",

@@ -21,9 +21,16 @@ data:
   image_size: 128
   rays_per_object: 1024
   sym_pairs_per_object: 256
+  # The near-miss and test-like ray kinds (docs/ddf-rays.md; `ddfho rays DIR` adds them to a
+  # dataset): points F@5mm 0.349 -> 0.371 on val in the 1,000-step A/B (docs/BENCHMARKS.md)
+  ray_mix: {uniform: 0.05, aimed: 0.1, tangent: 0.15, sphere_aimed: 0.15, near_miss: 0.2, offset_aimed: 0.15, test_like: 0.2}
 train:
-  batch_size: 8
-  lr: 3.0e-4
+  batch_size: 8   # 16 x 512 rays scored the same at equal wall time (A/B)
+  lr: 3.0e-4      # constant: cosine decay lost to it at 1,000 steps (A/B)
+  # weight average, exported when it scores better on val (+0.007 F@5mm at 1,000 steps with
+  # decay 0.995; 0.999 keeps a ~1,000-step window for runs of tens of thousands of steps)
+  ema_decay: 0.999
+  compile: true   # torch.compile the per-ray geometry: same values, step 3.1-3.2x the pre-wave-2 code's
   epochs: 20
   checkpoint_every: 200
   validate_every: 500
