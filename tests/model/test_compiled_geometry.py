@@ -39,7 +39,8 @@ def test_a_failed_compilation_falls_back_to_the_eager_function(monkeypatch, capl
         again, _ = _loss_and_grads(model, batch)
     assert fallback == again and abs(fallback - eager) <= 1e-6 * abs(eager)
     for name, g in g_eager.items():  # the fallback runs the traced (per-ray) form eagerly: rounding only
-        torch.testing.assert_close(g_fallback[name], g, rtol=1e-4, atol=1e-6 * float(g.abs().max()), msg=name)
+        # (with one thread the batch-norm biases' sums round up to 2.3e-6 of their largest entry)
+        torch.testing.assert_close(g_fallback[name], g, rtol=1e-4, atol=1e-5 * float(g.abs().max()), msg=name)
     warnings = [r.getMessage() for r in caplog.records]
     assert len(warnings) == 2  # one per compiled function, once each, not once per step
     assert all("no C++ compiler found" in w and "eager" in w for w in warnings)

@@ -83,8 +83,10 @@ def test_one_process_serves_requests_and_reloads_for_another_checkpoint(pool, ma
                                  pool=pool).start())
     assert third["type"] == "result" and third["model_loaded"] and pool.worker.pid == pid
     with np.load(second["mesh"]) as a, np.load(third["mesh"]) as b:
-        # the new model's mesh: hits at depth 0.6 instead of 0.85 of the domain make a larger blob
-        assert np.ptp(b["vertices"], axis=0).min() > np.ptp(a["vertices"], axis=0).max() + 0.005
+        # the new model's mesh: hits at depth 0.6 instead of 0.85 of the domain put the surface
+        # elsewhere (bounding boxes several cm apart), so the request was answered by the new weights
+        box = lambda v: np.concatenate([v.min(axis=0), v.max(axis=0)])  # noqa: E731
+        assert np.abs(box(b["vertices"]) - box(a["vertices"])).max() > 0.03
     # The same path rewritten with other weights is another checkpoint too.
     shutil.copy(other, tmp_path / "swap.pt")
     _finish(WorkerClient(PYTHON, make_request() | {"checkpoint": str(tmp_path / "swap.pt")}, pool=pool).start())

@@ -260,9 +260,20 @@ def _save(path: Path, payload: dict) -> None:
         torch.save(payload, tmp)
 
 
-def train(data, run, steps: int = 20000, batch: int = 32, lr: float = 1e-3, threads: int = 2,
-          init: str | None = "default", checkpoint_every: int = 200, val_every: int = 1000, seed: int = 0,
-          log_every: int = 50, progress: bool = True, minutes: float | None = None) -> Path:
+def train(data, run, *args, threads: int = 2, **kwargs) -> Path:
+    """:func:`_train` with torch's thread count set to ``threads`` for the run and restored after
+    (the caller's process, e.g. a test session, keeps its own setting)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(max(1, int(threads)))
+    try:
+        return _train(data, run, *args, **kwargs)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _train(data, run, steps: int = 20000, batch: int = 32, lr: float = 1e-3,
+           init: str | None = "default", checkpoint_every: int = 200, val_every: int = 1000, seed: int = 0,
+           log_every: int = 50, progress: bool = True, minutes: float | None = None) -> Path:
     """Train (or resume) the keypoint net on the "train" samples of ``data``; returns RUN/last.pt.
 
     The learning rate warms up over 50 steps, then follows a cosine to 5 % over the run,
@@ -272,7 +283,6 @@ def train(data, run, steps: int = 20000, batch: int = 32, lr: float = 1e-3, thre
     """
     data, run = Path(data), Path(run)
     run.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(max(1, int(threads)))
     net = KeypointNet().to(memory_format=torch.channels_last)
     for p in frozen_parameters(net):
         p.requires_grad_(False)
