@@ -98,21 +98,12 @@ def train_side_by_side(names: list[str], args, log: dict) -> None:
 
 def ema_checkpoint(run: Path) -> Path:
     """``last.pt`` with the weight average as its model (``ema.pt`` beside it)."""
-    import torch
-
-    from ddfho.checkpoint import read_checkpoint
-    from ddfho.io_utils import atomic_path
+    from ddfho.checkpoint import weight_average_checkpoint
 
     src, dst = run / "checkpoints" / "last.pt", run / "checkpoints" / "ema.pt"
     if dst.is_file() and dst.stat().st_mtime >= src.stat().st_mtime:
         return dst
-    data = read_checkpoint(src)
-    data["model"] = data["extra"]["ema"]["weights"]
-    data["extra"] = {"weights": "ema", "from": "last.pt"}
-    data.pop("optimizer", None)
-    with atomic_path(dst) as tmp:
-        torch.save(data, tmp)
-    return dst
+    return weight_average_checkpoint(src, dst)
 
 
 def calibrate_side_by_side(todo: list[tuple[str, Path, Path]], args) -> None:

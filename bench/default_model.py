@@ -108,23 +108,10 @@ def _calibrated(run: Path, weights: str = "raw") -> Path:
 
 def _ema_checkpoint(run: Path) -> Path | None:
     """last.pt with the weight average as its model (None when the run keeps none)."""
-    import torch
-
-    from ddfho.checkpoint import read_checkpoint
-    from ddfho.io_utils import atomic_path
+    from ddfho.checkpoint import weight_average_checkpoint
 
     dst = run / "checkpoints" / f"ema-step{_steps_done(run)}.pt"
-    if dst.is_file():
-        return dst
-    data = read_checkpoint(run / "checkpoints" / "last.pt")
-    if "ema" not in data.get("extra", {}):
-        return None
-    data["model"] = data["extra"].pop("ema")["weights"]
-    data["extra"]["weights"] = "ema"
-    data.pop("optimizer", None)
-    with atomic_path(dst) as tmp:
-        torch.save(data, tmp)
-    return dst
+    return dst if dst.is_file() else weight_average_checkpoint(run / "checkpoints" / "last.pt", dst)
 
 
 def _chosen(run: Path) -> Path:

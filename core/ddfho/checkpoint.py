@@ -146,3 +146,18 @@ def export_model(src: str | Path, dst: str | Path, half: bool = True, info: dict
     with atomic_path(dst) as tmp:
         torch.save(payload, tmp)
     return dst
+
+
+def weight_average_checkpoint(src: str | Path, dst: str | Path) -> Path | None:
+    """Write ``src`` (a training checkpoint) with its weight average (``extra["ema"]``) as its
+    model and no optimiser state to ``dst`` (atomic); None when ``src`` keeps no average."""
+    data = read_checkpoint(src)
+    if "ema" not in data.get("extra", {}):
+        return None
+    data["model"] = data["extra"].pop("ema")["weights"]
+    data["extra"]["weights"] = "ema"
+    data.pop("optimizer", None)
+    dst = Path(dst)
+    with atomic_path(dst) as tmp:
+        torch.save(data, tmp)
+    return dst
