@@ -268,14 +268,17 @@ def main(argv=None) -> int:
                 verdict["exported"] = False
                 print(f"[export] not exported: val points F@5mm {new:.3f} does not beat the shipped model's {old:.3f}")
             else:
-                from ddfho.checkpoint import read_checkpoint
+                from ddfho.checkpoint import read_checkpoint, samples_seen
+                from ddfho.data.sample_format import read_split
 
-                batch = int(read_checkpoint(chosen)["config"]["train"]["batch_size"])
+                seen = samples_seen(read_checkpoint(chosen))  # counts the warm start's samples too
+                rendered = {s: len(read_split(data, s)) for s in ("train", "val", "test")}
                 _run([*DDFHO, "model", "export", "--checkpoint", str(chosen), "-o", str(SHIPPED),
                       "--info", f"command=ddfho train --config configs/cpu.yaml --data {args.data} --out runs/long-ddf "
                                 f"--max-steps {args.steps}",
                       "--info", f"data={data_command}",
-                      "--info", f"samples_seen={steps * batch}",
+                      "--info", f"samples_seen={seen}",
+                      "--info", "rendered=" + ", ".join(f"{n} {s}" for s, n in rendered.items()),
                       "--info", f"recipe=bench/default_model.py --steps {args.steps}",
                       "--info", f"machine={args.machine}"], log, "export")
                 verdict["exported"] = True

@@ -131,6 +131,18 @@ def _shown_path(path: str | Path) -> str:
     return str(path) if rel.startswith("..") else rel
 
 
+def samples_seen(data: dict) -> int:
+    """Training samples a checkpoint's model has seen: what its export recorded, else its
+    run's steps x batch size plus what the model it was warm-started from had seen
+    (``extra["init_samples_seen"]``, kept by ``ddfho train --init`` across resumes)."""
+    extra = data.get("extra") or {}
+    exported = extra.get("exported") or {}
+    if "samples_seen" in exported:
+        return int(exported["samples_seen"])
+    batch = int(data["config"]["train"]["batch_size"])
+    return int(data["step"]) * batch + int(extra.get("init_samples_seen", 0))
+
+
 def export_model(src: str | Path, dst: str | Path, half: bool = True, info: dict | None = None) -> Path:
     """Write a checkpoint's model alone, for shipping: no optimiser or RNG state,
     floating-point weights in float16 when ``half`` (about half the size; they are
@@ -139,7 +151,7 @@ def export_model(src: str | Path, dst: str | Path, half: bool = True, info: dict
     data = read_checkpoint(src)
     weights = {k: (v.half() if half and v.is_floating_point() else v) for k, v in data["model"].items()}
     exported = {"source": _shown_path(src), "step": int(data["step"]), "epoch": int(data["epoch"]),
-                "dtype": "float16" if half else "float32", **(info or {})}
+                "dtype": "float16" if half else "float32", "samples_seen": samples_seen(data), **(info or {})}
     payload = {key: data[key] for key in ("format", "version", "ddfho_version", "config", "step", "epoch")}
     payload.update(model=weights, extra={**data.get("extra", {}), "exported": exported})
     dst = Path(dst)

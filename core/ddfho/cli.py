@@ -244,7 +244,7 @@ def _cmd_model_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_model_info(args: argparse.Namespace) -> int:
-    from ddfho.checkpoint import read_checkpoint
+    from ddfho.checkpoint import read_checkpoint, samples_seen
     from ddfho.default_model import resolve_checkpoint
 
     path = resolve_checkpoint(args.checkpoint)
@@ -255,9 +255,10 @@ def _cmd_model_info(args: argparse.Namespace) -> int:
     print(f"  model: {cfg['model']['kind']}, {cfg['model']['encoder']}, {n_params / 1e6:.2f}M parameters, "
           f"{cfg['data']['image_size']}x{cfg['data']['image_size']} crops (config '{cfg.get('name', '?')}')")
     exported = data.get("extra", {}).get("exported", {})
-    seen = exported.get("samples_seen") or data["step"] * int(cfg["train"]["batch_size"])
-    print(f"  trained: step {data['step']}, epoch {data['epoch']}, {int(seen):,} samples seen"
-          + ("" if "samples_seen" in exported else " (steps x batch size, one process)"))
+    init = data.get("extra", {}).get("init_samples_seen")
+    how = "" if "samples_seen" in exported else (" (steps x batch size, one process" +
+                                                   (f", plus {int(init):,} before its warm start)" if init else ")"))
+    print(f"  trained: step {data['step']}, epoch {data['epoch']}, {samples_seen(data):,} samples seen{how}")
     for key, value in exported.items():
         print(f"  {key}: {value}")
     if cfg["model"]["kind"] == "ddf":

@@ -225,8 +225,13 @@ class Trainer:
         self.model = build_model(cfg).to(self.device)
         if cfg.train.compile and hasattr(self.model, "compile_geometry"):
             self.model.compile_geometry()  # compiled at the first step (tens of seconds), eager if that fails
+        #: samples the warm-start model had seen (ddfho.checkpoint.samples_seen); kept on resume
+        self.init_samples_seen = 0
         if self.init is not None and self.resume_data is None:
             self._warm_start(Path(self.init))
+        elif self.resume_data is not None:
+            self.init_samples_seen = int(self.resume_data["extra"].get("init_samples_seen", 0))
+            self.init = self.init or self.resume_data["extra"].get("init")
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay)
         self.amp = cfg.train.amp and self.device.type == "cuda"
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp)
@@ -261,7 +266,11 @@ class Trainer:
         """Start from the weights of checkpoint ``path`` (an exported model, float16 or not, or a
         run's checkpoint) whose parameters fit this model; the optimiser, step and schedule
         start afresh. Settings that change no parameter (e.g. ``model.rfa_segment``) may differ."""
-        load_weights(self.model, read_checkpoint(path), path)  # copies into the float32 parameters
+        from ddfho.checkpoint import samples_seen
+
+        data = read_checkpoint(path)
+        load_weights(self.model, data, path)  # copies into the float32 parameters
+        self.init_samples_seen = samples_seen(data)
 
     # ------------------------------------------------------------------ logging
     def _csv_rows_until(self, step: int) -> None:
@@ -294,6 +303,7 @@ class Trainer:
         extra = {"best": self.best, "weights": weights}
         if self.init is not None:
             extra["init"] = str(self.init)
+            extra["init_samples_seen"] = self.init_samples_seen
         if self.ema is not None:
             extra["ema"] = self.ema.state_dict()
 

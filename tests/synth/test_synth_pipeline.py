@@ -238,3 +238,22 @@ def test_samples_sharing_an_object_go_to_one_worker(fast_settings):
     s = fast_settings(grasps_per_object=2)
     assert group_by_object([0, 1, 2, 3, 5, 8], s) == [[0, 1], [2, 3], [5], [8]]
     assert group_by_object([4, 3], fast_settings(grasps_per_object=1)) == [[4], [3]]
+
+
+def test_split_files_follow_a_render_that_is_still_running(tmp_path, fast_settings, monkeypatch):
+    """Training or `ddfho rays` can start on the samples already rendered: the split
+    files are rewritten while rendering, not only when the run ends."""
+    import ddfho.synth.runner as runner
+
+    seen = []
+    real = runner.refresh_splits
+
+    def spy(root, settings):
+        counts = real(root, settings)
+        seen.append(sum(counts.values()))
+        return counts
+
+    monkeypatch.setattr(runner, "SPLITS_REFRESH_EVERY", 1)
+    monkeypatch.setattr(runner, "refresh_splits", spy)
+    run_synth(tmp_path / "ds", fast_settings(seed=7), num=2, progress=False)
+    assert seen[0] == 1 and seen[-1] == 2  # after the first sample, and at the end

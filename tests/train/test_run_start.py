@@ -63,3 +63,22 @@ def test_val_samples_the_config_cannot_read_fail_before_training(train_data, tes
         Trainer(test_cfg, root, tmp_path / "run", progress=False)
     update_dataset_rays(root, {"near_miss": 500}, splits=["val"])
     Trainer(test_cfg, root, tmp_path / "run2", progress=False).release()  # now it starts
+
+
+@pytest.mark.bpy
+def test_samples_seen_add_up_over_warm_starts_and_resumes(train_data, test_cfg, tmp_path):
+    """A model trained in sittings (warm start from the shipped model, then resumes) says how
+    many samples it has seen in all, so the long run's budget counts every sitting."""
+    from ddfho.checkpoint import samples_seen
+
+    first = train(test_cfg, train_data, tmp_path / "a", progress=False)  # 4 steps of 2
+    exported = export_model(first["checkpoint"], tmp_path / "a16.pt")
+    assert samples_seen(read_checkpoint(exported)) == 8
+    test_cfg.train.max_steps = 2
+    Trainer(test_cfg, train_data, tmp_path / "b", progress=False, init=exported).run()
+    test_cfg.train.max_steps = 4
+    resumed = Trainer(test_cfg, train_data, tmp_path / "b", progress=False, resume=True).run()
+    data = read_checkpoint(resumed["checkpoint"])
+    assert data["step"] == 4 and data["extra"]["init"] == str(exported)
+    assert samples_seen(data) == 8 + 4 * 2
+    assert samples_seen(read_checkpoint(export_model(resumed["checkpoint"], tmp_path / "b16.pt"))) == 16

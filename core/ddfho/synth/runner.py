@@ -131,6 +131,11 @@ def group_by_object(todo: list[int], settings: SynthSettings) -> list[list[int]]
     return list(groups.values())
 
 
+#: Finished samples between rewrites of the split files while rendering, so training or
+#: ``ddfho rays`` can start on the part already rendered (the last rewrite is at the end).
+SPLITS_REFRESH_EVERY = 50
+
+
 def run_synth(root: Path, settings: SynthSettings, num: int, shard: tuple[int, int] = (0, 1), workers: int = 1,
               device: str = "auto", progress: bool = True, split: str | None = None) -> SynthReport:
     """Render samples ``0..num-1`` of this shard into ``root`` (resuming); with
@@ -168,6 +173,8 @@ def run_synth(root: Path, settings: SynthSettings, num: int, shard: tuple[int, i
                 log.warning("object %s refused: %s", outcome["file"], outcome["reason"])
         if error is None:
             report.made.append(index)
+            if len(report.made) % SPLITS_REFRESH_EVERY == 0:
+                refresh_splits(root, settings)  # a render still running is already a usable dataset
         else:
             report.failed[index] = error
             write_json(_failure_path(root, index), {"index": index, "error": error})
