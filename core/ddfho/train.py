@@ -22,6 +22,7 @@
 from __future__ import annotations
 
 import csv
+import logging
 import math
 import os
 import time
@@ -41,6 +42,8 @@ from ddfho.checkpoint import config_of, load_weights, read_checkpoint, save_chec
 from ddfho.config import Config  # noqa: E402
 from ddfho.errors import DdfhoError  # noqa: E402
 from ddfho.io_utils import atomic_path, hold_folder_lock  # noqa: E402
+
+log = logging.getLogger(__name__)
 
 CSV_FIELDS = ("step", "epoch", "split", "loss", "loss_vis", "loss_dist", "loss_sym", "vis_acc", "dist_l1_m",
               "lr", "seconds")
@@ -259,6 +262,16 @@ class Trainer:
                 self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
         per_rank = math.ceil(len(self.train_set) / self.dist.world)
         self.steps_per_epoch = math.ceil(per_rank / cfg.train.batch_size)
+        self.epoch_start = 0  # the step the current epoch began at
+        if self.resume_data is not None:
+            extra = self.resume_data["extra"]
+            before = extra.get("train_samples", len(self.train_set))
+            self.epoch_start = int(extra.get("epoch_start", self.epoch * self.steps_per_epoch))
+            if before != len(self.train_set):  # the split grew (a render resumed beside the run)
+                log.warning("the train split has %d samples, %d when %s was written: going on with a new epoch",
+                            len(self.train_set), before, last)
+                self.epoch += int(self.step > self.epoch_start)  # the part-done epoch ends here
+                self.epoch_start = self.step
         total = cfg.train.epochs * self.steps_per_epoch
         self.total_steps = min(total, cfg.train.max_steps) if cfg.train.max_steps else total
 
@@ -300,7 +313,8 @@ class Trainer:
         """Write a checkpoint; ``weights`` "ema" stores the weight average as its model."""
         if not self.dist.main:
             return
-        extra = {"best": self.best, "weights": weights}
+        extra = {"best": self.best, "weights": weights, "epoch_start": self.epoch_start,
+                 "train_samples": len(self.train_set)}
         if self.init is not None:
             extra["init"] = str(self.init)
             extra["init_samples_seen"] = self.init_samples_seen
@@ -372,7 +386,7 @@ class Trainer:
         self.model.train()
         start = time.perf_counter()
         while self.step < self.total_steps:
-            start_in_epoch = (self.step - self.epoch * self.steps_per_epoch) * cfg.train.batch_size
+            start_in_epoch = (self.step - self.epoch_start) * cfg.train.batch_size
             sampler = EpochSampler(len(self.train_set), cfg.train.seed, self.epoch, self.dist.rank, self.dist.world,
                                    start=start_in_epoch)
             self.train_set.set_epoch(self.epoch)
@@ -423,8 +437,8 @@ class Trainer:
                     self._save("last.pt")
                 if self.step >= self.total_steps:
                     break
-            if self.step >= (self.epoch + 1) * self.steps_per_epoch:
-                self.epoch += 1
+            if self.step >= self.epoch_start + self.steps_per_epoch:
+                self.epoch, self.epoch_start = self.epoch + 1, self.epoch_start + self.steps_per_epoch
         self._save("last.pt")
         if bar is not None:
             bar.close()

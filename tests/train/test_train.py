@@ -285,3 +285,28 @@ def test_evaluation_partial_file_drops_a_torn_line_and_other_runs(tmp_path):
     p.append({"index": 2})
     assert [r["index"] for r in p.rows()] == [0, 1, 2]
     assert _Partial(p.path, {"checkpoint": "b"}).rows() == []  # another checkpoint starts afresh
+
+
+def test_a_run_resumed_after_the_train_split_grew_goes_on_over_all_of_it(train_data, test_cfg, tmp_path, caplog):
+    """Training may start while the dataset still renders: a resume after the split grew
+    ends the part-done epoch and goes on over every sample, not past the old count."""
+    import shutil
+
+    from ddfho.data.sample_format import finished_samples, write_splits
+
+    root = tmp_path / "ds"
+    shutil.copytree(train_data, root)
+    ids = sorted(finished_samples(root))
+    write_splits(root, {i: "train" for i in ids[:2]})
+    first = Config.from_dict(test_cfg.to_dict())
+    first.train.max_steps, first.train.batch_size, first.train.val_samples = 3, 1, 0
+    train(first, root, tmp_path / "run", progress=False)  # 2 samples: epoch 0 = steps 1-2, epoch 1 begun
+    write_splits(root, {i: "train" for i in ids})
+    more = Config.from_dict(first.to_dict())
+    more.train.max_steps = 3 + len(ids)
+    with caplog.at_level("WARNING"):
+        out = train(more, root, tmp_path / "run", resume=True, progress=False)
+    assert "the train split has" in caplog.text
+    data = read_checkpoint(out["checkpoint"])
+    assert data["extra"]["train_samples"] == len(ids)
+    assert data["epoch"] == 3 and data["extra"]["epoch_start"] == 3 + len(ids)  # epoch 2: every sample once
