@@ -19,7 +19,9 @@ to ``DIR/<name>_hand.json``, and a line whose image shows no hand fails with the
 one-line reason.  For every item the batch writes ``DIR/<name>.<format>`` (camera
 frame, OpenCV, metres, as ``ddfho reconstruct``); at the end ``DIR/results.blend``
 (every result with its camera and posed hand, one collection per item) and
-``DIR/report.json``.  A failed item is reported and the others go on; the exit code is
+``DIR/report.json``.  A line without a camera takes the K its hand pose file records,
+else ``"focal"`` (pixels), else the photo's EXIF focal length, else a 65-degree field
+of view across the longer side, as ``ddfho reconstruct`` does.  A failed item is reported and the others go on; the exit code is
 1 if any item failed, 2 for bad arguments.  The scene file itself is never overwritten.
 """
 
@@ -139,6 +141,25 @@ def detection_request(item: dict, image: str, K) -> dict:
     return {"image": image, "K": np.asarray(K, dtype=float).tolist(), "side": side, "hand_box": box}
 
 
+def implied_camera(item: dict, root: Path, image: str, size):
+    """K (3, 3) of a line that gives no camera, as ``ddfho reconstruct`` finds it: the K its
+    hand pose file records (``ddfho hand detect`` writes one), else the line's ``"focal"``
+    (pixels), else the photo's EXIF focal length, else the default field of view
+    (:mod:`ddfho.handpose.intrinsics`)."""
+    from ddfho.errors import DdfhoError
+    from ddfho.handpose.intrinsics import photo_intrinsics
+    from ddfho.recon.inputs import camera_from_dict
+
+    if "hand" in item:
+        record = _json_value(item["hand"], root, "hand pose", lambda d, w: (d, w))
+        if "K" in record[0]:
+            return camera_from_dict({"K": record[0]["K"]}, *size, f"the K of {record[1]}")
+    focal = item.get("focal")
+    if focal is not None and (isinstance(focal, bool) or not isinstance(focal, (int, float)) or focal <= 0):
+        raise DdfhoError(f"the item's 'focal' must be a focal length in pixels (a positive number), got {focal!r}")
+    return photo_intrinsics(image, *size, focal=focal)[0]
+
+
 def item_inputs(item: dict, name: str, root: Path, scene, quality: str, detect=None):
     """(JobInputs, camera object to keep or None, detected pose record or None) for one
     manifest item; makes only an unlinked camera data-block for file cameras.
@@ -166,8 +187,7 @@ def item_inputs(item: dict, name: str, root: Path, scene, quality: str, detect=N
     elif "camera" in item:
         K = _json_value(item["camera"], root, "camera", lambda d, w: camera_from_dict(d, *size, w))
     else:
-        raise DdfhoError("the item needs 'camera' (inline JSON or a file), or 'camera_object' / 'armature' from "
-                         "the scene")
+        K = implied_camera(item, root, image, size)
     detected = None
     if "armature" in item:
         arm = scene.objects.get(str(item["armature"]))

@@ -138,6 +138,7 @@ def detected_batch(tmp_path_factory):
         {"name": "nohand", "image": "plain.png", "camera": {"K": K}},
         {"name": "given", "image": "plain.png", "hand": HAND, "camera": {"K": K}},
         {"name": "shot", "image": "hand.png", "camera_object": "Shot"},
+        {"name": "nocam", "image": "plain.png", "hand": HAND, "focal": 300.0},
     ]
     (d / "batch.jsonl").write_text("\n".join(json.dumps(x) for x in lines) + "\n")
     fixed_shape_checkpoint(d / "ck.pt")
@@ -159,7 +160,8 @@ def test_batch_detects_the_hand_of_lines_without_one(detected_batch, hand64):
     report = json.loads((out / "report.json").read_text())
     entries = {e["name"]: e for e in report["items"]}
     assert {n: e["status"] for n, e in entries.items()} == {"detected": "ok", "nohand": "failed", "given": "ok",
-                                                              "shot": "ok"}
+                                                              "shot": "ok", "nocam": "ok"}
+    assert (out / "nocam.ply").is_file()  # a line without a camera: K from its focal length
     bad = entries["nohand"]
     assert bad["line"] == 2 and bad["error"].startswith("hand detection: ") and "\n" not in bad["error"]
     assert "'nohand' FAILED (manifest line 2): hand detection: " in proc.stdout
@@ -206,16 +208,32 @@ def test_batch_detects_with_the_scene_camera(detected_batch):
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
-def test_batch_lines_without_a_camera_or_with_a_bad_hand_box_fail_in_one_line(tmp_path):
+def test_batch_lines_with_a_bad_hand_box_or_side_fail_in_one_line(tmp_path):
     from ddfho.errors import DdfhoError
-    from ddfho_addon.batch import detection_request, item_inputs
+    from ddfho_addon.batch import detection_request
 
-    write_photo(tmp_path / "p.png")
-    with pytest.raises(DdfhoError, match="the item needs 'camera'"):
-        item_inputs({"image": "p.png"}, "p", tmp_path, bpy.context.scene, "draft", detect=lambda r: {})
     with pytest.raises(DdfhoError, match="'hand_box' must be"):
         detection_request({"hand_box": [10, 10, 5, 20]}, "p.png", np.eye(3))
     with pytest.raises(DdfhoError, match="'side' must be"):
         detection_request({"side": "both"}, "p.png", np.eye(3))
     req = detection_request({"hand_box": [1, 2, 30, 40]}, "p.png", np.eye(3))
     assert req == {"image": "p.png", "K": np.eye(3).tolist(), "side": "right", "hand_box": [1.0, 2.0, 30.0, 40.0]}
+
+
+def test_a_line_without_a_camera_finds_K_as_ddfho_reconstruct_does(tmp_path):
+    """The hand pose file's K (as ddfho hand detect writes it), else the line's focal
+    length, else the photo's EXIF / the default field of view; a bad focal is one line."""
+    from ddfho.errors import DdfhoError
+    from ddfho.handpose.intrinsics import photo_intrinsics
+    from ddfho_addon.batch import implied_camera
+
+    write_photo(tmp_path / "p.png", 64, 64)
+    k = [[90.0, 0, 31.5], [0, 90.0, 31.5], [0, 0, 1]]
+    (tmp_path / "h.json").write_text(json.dumps({**HAND, "K": k}))
+    np.testing.assert_allclose(implied_camera({"hand": "h.json"}, tmp_path, str(tmp_path / "p.png"), (64, 64)), k)
+    from_focal = implied_camera({"hand": HAND, "focal": 120}, tmp_path, str(tmp_path / "p.png"), (64, 64))
+    assert from_focal[0, 0] == from_focal[1, 1] == 120 and from_focal[0, 2] == 31.5
+    default = implied_camera({}, tmp_path, str(tmp_path / "p.png"), (64, 64))
+    np.testing.assert_allclose(default, photo_intrinsics(tmp_path / "p.png", 64, 64)[0])
+    with pytest.raises(DdfhoError, match="'focal' must be a focal length in pixels"):
+        implied_camera({"focal": "wide"}, tmp_path, str(tmp_path / "p.png"), (64, 64))
