@@ -199,6 +199,7 @@ def test_worker_processes_make_the_same_samples(tiny_dataset, tmp_path, fast_set
     for i in range(2):
         a, b = read_sample(src, i), read_sample(root, i)
         np.testing.assert_array_equal(a.rays["dist"], b.rays["dist"])
+        np.testing.assert_array_equal(a.rgb, b.rgb)  # Cycles on 1 thread per worker, on all cores here
         assert a.meta["hand"] == b.meta["hand"]
 
 

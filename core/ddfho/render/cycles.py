@@ -73,6 +73,18 @@ def select_device(scene, device: str = "auto") -> str:
     return "CPU"
 
 
+#: CPU threads Cycles renders with; 0: one per core (Blender's "AUTO").  Worker processes
+#: of ``ddfho synth --workers N`` set their share (:func:`set_render_threads`), so N
+#: workers do not each start a thread per core.
+_RENDER_THREADS = 0
+
+
+def set_render_threads(threads: int) -> None:
+    """Render with ``threads`` CPU threads from now on in this process (0: one per core)."""
+    global _RENDER_THREADS
+    _RENDER_THREADS = max(0, int(threads))
+
+
 def configure_cycles(scene, samples: int = 16, device: str = "auto", denoise: bool = False) -> str:
     """Configure ``scene`` for a Cycles data render; return the device used.
 
@@ -113,7 +125,10 @@ def configure_cycles(scene, samples: int = 16, device: str = "auto", denoise: bo
     r.use_persistent_data = False
     r.film_transparent = False
     r.dither_intensity = 0.0
-    r.threads_mode = "AUTO"
+    if _RENDER_THREADS:
+        r.threads_mode, r.threads = "FIXED", _RENDER_THREADS
+    else:
+        r.threads_mode = "AUTO"
     vs = scene.view_settings
     scene.display_settings.display_device = "sRGB"
     vs.view_transform = "Standard"

@@ -98,7 +98,10 @@ def _init_worker(root: str, settings: dict, device: str, threads: int) -> None:
 
     from ddfho.synth.sample import SampleMaker
 
+    from ddfho.render.cycles import set_render_threads
+
     torch.set_num_threads(threads)
+    set_render_threads(threads)  # Cycles too: N workers share the cores instead of each taking all
     s = dict(settings)
     s["categories"] = tuple(s["categories"])
     _WORKER = SampleMaker(Path(root), SynthSettings(**s), device=device)
