@@ -191,7 +191,7 @@ def calibrate(checkpoint, data_dir, split: str = "val", levels=("draft",), limit
     :func:`store_calibration`).
     """
     from ddfho.checkpoint import load_model
-    from ddfho.data.factory import build_dataset
+    from ddfho.data.factory import build_dataset, scoring_config
     from ddfho.evaluate import _Partial
     from ddfho.io_utils import hold_folder_lock
     from ddfho.recon.reconstruct import Reconstructor
@@ -204,7 +204,7 @@ def calibrate(checkpoint, data_dir, split: str = "val", levels=("draft",), limit
     if cfg.model.kind != "ddf":
         raise DdfhoError(f"{checkpoint} is an {cfg.model.kind.upper()} model; only DDF models have a visibility "
                          "threshold to calibrate")
-    dataset = build_dataset(data_dir, split, cfg, train=False, kind=data_kind, hand=hand)
+    dataset = build_dataset(data_dir, split, scoring_config(cfg), train=False, kind=data_kind, hand=hand)
     n = len(dataset) if limit is None else min(int(limit), len(dataset))
     if n == 0:
         raise DdfhoError(f"{data_dir} has no '{split}' samples to calibrate on")

@@ -43,7 +43,7 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
     ``hand_source``: "true" or "detected" (:mod:`ddfho.evaluation_hand`), ``detector`` a
     :class:`ddfho.handpose.detect.HandDetector` for "detected" (default: a new one)."""
     from ddfho.checkpoint import load_model
-    from ddfho.data.factory import build_dataset
+    from ddfho.data.factory import build_dataset, scoring_config
     from ddfho.evaluation_hand import check_hand_source
     from ddfho.metrics import evaluate_points, normal_angle, sample_surface
     from ddfho.recon.hygiene import hand_mesh_normalised
@@ -52,7 +52,7 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
 
     detected = check_hand_source(hand_source, pose_noise) == "detected"
     model, cfg = load_model(checkpoint, map_location=device)
-    dataset = build_dataset(data_dir, split, cfg, train=False, kind=data_kind, hand=hand, pose_noise=pose_noise,
+    dataset = build_dataset(data_dir, split, scoring_config(cfg), train=False, kind=data_kind, hand=hand, pose_noise=pose_noise,
                             seed=seed)
     every = int(every)
     if every < 1:

@@ -310,3 +310,26 @@ def test_a_run_resumed_after_the_train_split_grew_goes_on_over_all_of_it(train_d
     data = read_checkpoint(out["checkpoint"])
     assert data["extra"]["train_samples"] == len(ids)
     assert data["epoch"] == 3 and data["extra"]["epoch_start"] == 3 + len(ids)  # epoch 2: every sample once
+
+
+def test_a_model_trained_on_added_ray_kinds_scores_a_fresh_render(train_data, tmp_path):
+    """Evaluation and calibration score against the object's mesh: a model whose config
+    trains on the kinds `ddfho rays` adds (configs/cpu.yaml) scores a fresh render that
+    lacks them, with no `ddfho rays` first (training on it is refused, as it should be)."""
+    from ddfho.calibration import calibrate
+    from ddfho.checkpoint import save_checkpoint
+    from ddfho.evaluate import evaluate
+    from tests.fixed_models import fixed_checkpoint
+
+    data = read_checkpoint(fixed_checkpoint(tmp_path / "fixed.pt"))
+    cfg = Config.from_dict(data["config"])
+    cfg.data.ray_mix = {"uniform": 0.5, "near_miss": 0.5}  # train_data stores no near_miss rays
+    model = __import__("ddfho.model.factory", fromlist=["build_model"]).build_model(cfg)
+    model.load_state_dict(data["model"])
+    ck = save_checkpoint(tmp_path / "mix.pt", model=model, cfg=cfg, step=0, epoch=0)
+    report = evaluate(ck, train_data, tmp_path / "eval", split="train", limit=1, quality="draft", progress=False)
+    assert report["samples"] == 1
+    record = calibrate(ck, train_data, split="train", limit=1, progress=False, work=tmp_path / "cal")
+    assert record["visibility_threshold"]["draft"] > 0
+    with pytest.raises(DdfhoError, match="ddfho rays"):
+        train(cfg, train_data, tmp_path / "run", progress=False)

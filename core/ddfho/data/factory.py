@@ -30,6 +30,18 @@ def detect_layout(path) -> str:
     raise DdfhoError(f"{p} is in no known dataset layout; {LAYOUTS_HELP}")
 
 
+def scoring_config(cfg):
+    """A copy of ``cfg`` whose datasets read only the ray kinds every rendered sample
+    stores (``data.ray_mix`` unset): evaluation and calibration score the model against
+    the object's mesh, so a fresh render scores a model trained on the kinds that
+    ``ddfho rays`` adds without running it first."""
+    from ddfho.config import Config
+
+    out = Config.from_dict(cfg.to_dict())
+    out.data.ray_mix = None
+    return out
+
+
 def build_dataset(path, split: str, cfg, train: bool, kind: str = "auto", hand=None, **kwargs):
     """The dataset of ``split`` in the folder ``path``.
 
