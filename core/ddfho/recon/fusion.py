@@ -338,8 +338,15 @@ def keep_uncovered_points(values: np.ndarray, origin: np.ndarray, h: float, poin
     return np.minimum(values, slab.astype(values.dtype)), ~mark
 
 
+#: Gaussian smoothing of the fused field, voxels. 1.5 against the earlier 0.75, on 32 val samples
+#: at draft (docs/BENCHMARKS.md, "Smoothing the fused field"): mesh F@5mm 0.368 -> 0.392 and normals
+#: 74.5 -> 61.8 deg off for a near-miss-trained model, 0.357 -> 0.363 and 55.0 -> 42.9 deg for the
+#: first default model (its CD 5.64 -> 6.29).
+FUSION_SMOOTH_SIGMA = 1.5
+
+
 def mesh_from_views(grids: ViewGrids, vis, dist, resolution: int = 96, threshold: float = 0.5,
-                    smooth_sigma: float = 0.75, hand=None, max_faces: int | None = None,
+                    smooth_sigma: float = FUSION_SMOOTH_SIGMA, hand=None, max_faces: int | None = None,
                     min_component_fraction: float = 0.1, points=None, cover: float = 2.0,
                     cover_min: float = 0.04, slab: float = 0.6, **fusion):
     """Closed, outward-wound mesh of the DDF asked on ``grids`` (normalised frame).
@@ -387,7 +394,8 @@ def mesh_from_views(grids: ViewGrids, vis, dist, resolution: int = 96, threshold
     kept = None
     if points is not None and cover is not None:
         values, kept = keep_uncovered_points(values, field.origin, h, points, far=max(cover, cover_min / h),
-                                       radius=max(1.0, slab * grids.spacing / h), smooth_sigma=smooth_sigma)
+                                       radius=max(1.0, slab * grids.spacing / h))  # its own, lighter smoothing:
+        # the field's would melt a slab one or two voxels thick (a knife blade, a fin)
     if hand is not None:
         values = carve_hand(values, field.origin, h, np.asarray(hand[0]), np.asarray(hand[1]), truncation=3.0 * h)
     values = clean_solid(values, min_component_fraction, keep=kept)
