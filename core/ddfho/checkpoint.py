@@ -134,7 +134,8 @@ def _shown_path(path: str | Path) -> str:
 def samples_seen(data: dict) -> int:
     """Training samples a checkpoint's model has seen: what its export recorded, else its
     run's steps x batch size plus what the model it was warm-started from had seen
-    (``extra["init_samples_seen"]``, kept by ``ddfho train --init`` across resumes)."""
+    (``extra["init_samples_seen"]``, kept by ``ddfho train --init`` across resumes and
+    copied by :func:`export_model`)."""
     extra = data.get("extra") or {}
     exported = extra.get("exported") or {}
     if "samples_seen" in exported:
@@ -151,7 +152,7 @@ def export_model(src: str | Path, dst: str | Path, half: bool = True, info: dict
     data = read_checkpoint(src)
     weights = {k: (v.half() if half and v.is_floating_point() else v) for k, v in data["model"].items()}
     exported = {"source": _shown_path(src), "step": int(data["step"]), "epoch": int(data["epoch"]),
-                "dtype": "float16" if half else "float32", "samples_seen": samples_seen(data), **(info or {})}
+                "dtype": "float16" if half else "float32", **(info or {})}
     payload = {key: data[key] for key in ("format", "version", "ddfho_version", "config", "step", "epoch")}
     payload.update(model=weights, extra={**data.get("extra", {}), "exported": exported})
     dst = Path(dst)

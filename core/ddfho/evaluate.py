@@ -52,8 +52,8 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
 
     detected = check_hand_source(hand_source, pose_noise) == "detected"
     model, cfg = load_model(checkpoint, map_location=device)
-    dataset = build_dataset(data_dir, split, scoring_config(cfg), train=False, kind=data_kind, hand=hand, pose_noise=pose_noise,
-                            seed=seed)
+    dataset = build_dataset(data_dir, split, scoring_config(cfg), train=False, kind=data_kind, hand=hand,
+                            pose_noise=pose_noise, seed=seed)
     every = int(every)
     if every < 1:
         raise DdfhoError(f"every must be a positive sample stride, got {every}")
