@@ -1,13 +1,15 @@
 """Seconds from image to mesh on this machine (`ddfho reconstruct` path, CPU), the
-depth-fusion meshing and the earlier voxel closing timed side by side in one run.
+meshings (Poisson, the default; the depth fusion; the earlier voxel closing) timed side
+by side in one run.
 
     .venv/bin/python bench/reconstruct.py --data DIR [--checkpoint CK | --config configs/cpu.yaml]
-        [--quality draft|normal|high] [--n 3] [--threads 2]
+        [--quality draft|normal|high] [--n 3] [--threads 2] [--meshing poisson,fusion,closing]
 
 Per sample of the dataset's test (else train) split and per meshing (each with its own
-query rays: the fusion's object-centred views, the closing's full-ball grids): building
+query rays: the object-centred views of Poisson and the fusion, the closing's full-ball
+grids): building
 the inputs (crop, hand frames, the hand's mesh), encoding the image, querying the DDF,
-meshing (the point cloud, the fusion and the hand cut-back), and the total; then the median of each.  Also the
+meshing (the point cloud, the mesh and the hand cut-back), and the total; then the median of each.  Also the
 volume of the mesh inside the hand's mesh before and after the cut-back (cm³), the
 faces, and the CPU seconds per sample (``time.process_time``: far less sensitive than
 wall time to other jobs on a shared machine).  Without a checkpoint a randomly initialised model of the config is timed (its
@@ -32,10 +34,9 @@ def main() -> None:
     from ddfho.data.factory import build_dataset
     from ddfho.errors import DdfhoError
     from ddfho.model.factory import build_model, count_parameters
-    from ddfho.recon.fusion import mesh_from_views, view_grids
+    from ddfho.recon.fusion import view_grids
     from ddfho.recon.hygiene import hand_mesh_normalised, penetration_volume
-    from ddfho.recon.meshing import mesh_from_points
-    from ddfho.recon.reconstruct import COARSE, QUALITY, Reconstructor
+    from ddfho.recon.reconstruct import COARSE, MESHINGS, QUALITY, Reconstructor
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", required=True)
@@ -44,6 +45,7 @@ def main() -> None:
     p.add_argument("--quality", default="draft", choices=tuple(QUALITY))
     p.add_argument("--n", type=int, default=3)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--meshing", default=",".join(MESHINGS), help="comma-separated meshings to time")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     if args.checkpoint:
@@ -54,16 +56,15 @@ def main() -> None:
     ds = build_dataset(args.data, "test", cfg, train=False)
     if len(ds) == 0:  # tiny sets may have no test samples
         ds = build_dataset(args.data, "train", cfg, train=False)
-    recs = {m: Reconstructor(model, cfg, quality=args.quality, meshing=m) for m in ("fusion", "closing")}
+    recs = {m: Reconstructor(model, cfg, quality=args.quality, meshing=m) for m in args.meshing.split(",")}
     stages: dict[str, dict[str, list[float]]] = {m: {} for m in recs}
-    extra: dict[str, list] = {"faces_fusion": [], "faces_closing": [], "pen_before": [], "pen_after": [],
-                              "pen_closing": []}
+    extra: dict[str, list] = {f"{what}_{m}": [] for m in recs for what in ("faces", "pen_before", "pen_after")}
     scale_cm3 = None
     rays: dict[str, list[int]] = {m: [] for m in recs}
     cpu: dict[str, list[float]] = {m: [] for m in recs}  # CPU seconds of the whole sample (both encodes)
     n_coarse = len(view_grids(*COARSE).origins)
     with torch.no_grad():  # warm-up: the first forward pass allocates; time neither method with it
-        recs["fusion"].query_views(ds.get(0, extras=False))
+        next(iter(recs.values())).query_views(ds.get(0, extras=False))
     for i in range(min(args.n, len(ds))):
         order = list(recs.items())
         for meshing, rec in order if i % 2 == 0 else order[::-1]:  # alternating: both see the same load
@@ -77,13 +78,9 @@ def main() -> None:
             t2 = time.perf_counter()
             grids, vis, dist = rec.query_views(item)  # encodes again + queries
             t3 = time.perf_counter()
-            rays[meshing].append(len(grids.origins) + (n_coarse if meshing == "fusion" else 0))
+            rays[meshing].append(len(grids.origins) + (n_coarse if meshing != "closing" else 0))
             try:
-                if meshing == "fusion":
-                    mesh = mesh_from_views(grids, vis, dist, resolution=rec.resolution, threshold=rec.threshold,
-                                           hand=hand, max_faces=rec.max_faces, points=rec._points(grids, vis, dist))
-                else:
-                    mesh = mesh_from_points(rec._points(grids, vis, dist), resolution=rec.resolution)
+                mesh = rec.mesh_answers(grids, vis, dist, hand)  # the closing has no hand cut-back
             except DdfhoError as exc:
                 print(f"sample {i} ({meshing}): {exc}")
                 mesh = None
@@ -98,13 +95,11 @@ def main() -> None:
             n2h = np.linalg.inv(item["hand_to_norm"].double().numpy())
             scale_cm3 = abs(np.linalg.det(n2h[:3, :3])) * 1e6  # normalised units³ -> cm³
             step = 0.01  # normalised units (2 mm)
-            if meshing == "fusion":
-                extra["pen_after"].append(penetration_volume(mesh.vertices, mesh.faces, *hand, step) * scale_cm3)
-                before = mesh_from_views(grids, vis, dist, resolution=rec.resolution, threshold=rec.threshold,
-                                         max_faces=rec.max_faces, points=rec._points(grids, vis, dist))
-                extra["pen_before"].append(penetration_volume(before.vertices, before.faces, *hand, step) * scale_cm3)
-            else:
-                extra["pen_closing"].append(penetration_volume(mesh.vertices, mesh.faces, *hand, step) * scale_cm3)
+            extra[f"pen_after_{meshing}"].append(penetration_volume(mesh.vertices, mesh.faces, *hand, step) * scale_cm3)
+            if meshing != "closing":  # the closing has no hand cut-back
+                before = rec.mesh_answers(grids, vis, dist, None)
+                extra[f"pen_before_{meshing}"].append(penetration_volume(before.vertices, before.faces, *hand, step)
+                                                      * scale_cm3)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load "
           f"{os.getloadavg()[0]:.1f}, torch {torch.__version__} ({torch.get_num_threads()} threads)")
     print(f"model {cfg.name}: {count_parameters(model) / 1e6:.2f}M parameters, quality {args.quality}")

@@ -36,9 +36,9 @@ N_SURFACE = 12000
 def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, split: str = "test",
              pose_noise: float = 0.0, limit: int | None = None, quality: str = "normal", device: str = "cpu",
              progress: bool = True, data_kind: str = "auto", hand=None, seed: int = 0,
-             meshing: str = "fusion", every: int = 1, hand_source: str = "true", detector=None) -> dict:
-    """Evaluate ``checkpoint`` on a split (module docstring); ``meshing``: "fusion" (the
-    default) or "closing" (the earlier meshing, for comparison); ``every``: score only
+             meshing: str = "poisson", every: int = 1, hand_source: str = "true", detector=None) -> dict:
+    """Evaluate ``checkpoint`` on a split (module docstring); ``meshing``: "poisson" (the
+    default), "fusion" or "closing" (the earlier meshings, for comparison); ``every``: score only
     every ``every``-th sample of the split (a documented subset, e.g. 4), then ``limit``;
     ``hand_source``: "true" or "detected" (:mod:`ddfho.evaluation_hand`), ``detector`` a
     :class:`ddfho.handpose.detect.HandDetector` for "detected" (default: a new one)."""

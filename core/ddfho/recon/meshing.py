@@ -68,13 +68,20 @@ def remove_outliers(points: np.ndarray, radius: float, min_neighbours: int = 8) 
     """Drop isolated points: keep those with at least ``min_neighbours`` others within
     ``radius`` (same units as the points).  Stray hits of rays that should have missed
     are isolated; the object's surface is dense."""
+    points = np.asarray(points, dtype=np.float64)
+    return points[not_isolated(points, radius, min_neighbours)]
+
+
+def not_isolated(points: np.ndarray, radius: float, min_neighbours: int = 8) -> np.ndarray:
+    """(N,) bool: which ``points`` (N, 3) have more than ``min_neighbours`` others
+    within ``radius`` (what :func:`remove_outliers` keeps)."""
     from scipy.spatial import cKDTree
 
-    points = np.asarray(points, dtype=np.float64)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:
-        return points
+        return np.zeros(0, dtype=bool)
     counts = cKDTree(points).query_ball_point(points, radius, return_length=True)
-    return points[counts > min_neighbours]
+    return counts > min_neighbours
 
 
 def points_from_ddf(origins, dirs, vis_prob, dist, threshold: float = 0.5):

@@ -1,13 +1,16 @@
 """From a trained model and its inputs only, to a mesh of the held object.
 
-DDF-HO (``meshing="fusion"``, the default): a coarse pass of orthographic ray grids
-over the whole domain ball finds where the object is; then :data:`QUALITY`'s query
-views (orthographic ray grids from evenly spread directions) look at the ball around
-those hits only, so the rays are spent on the object.  Both passes depend on the
-hand's normalised frame and the model's answers only, never on the true object.  The
-views are fused into a signed distance volume and meshed
-(:func:`ddfho.recon.fusion.mesh_from_views`); the visible hits ``P + D θ`` of the
-query views are the DDF's point cloud.
+DDF-HO: a coarse pass of orthographic ray grids over the whole domain ball finds where
+the object is; then :data:`QUALITY`'s query views (orthographic ray grids from evenly
+spread directions) look at the ball around those hits only, so the rays are spent on
+the object.  Both passes depend on the hand's normalised frame and the model's answers
+only, never on the true object.  The visible hits ``P + D θ`` of the query views are
+the DDF's point cloud.  ``meshing="poisson"`` (the default) meshes them by Poisson
+reconstruction of the hits, each oriented towards the view that saw it
+(:func:`ddfho.recon.poisson.mesh_by_poisson`); ``meshing="fusion"`` fuses the views
+into a signed distance volume, misses included (:func:`ddfho.recon.fusion.mesh_from_views`).
+Poisson was chosen on the val split (docs/BENCHMARKS.md, "Meshing: Poisson"): as
+accurate, much smoother, one piece within the face budget, and faster.
 
 ``meshing="closing"`` is the earlier method, kept for comparison: full-ball grids
 (:data:`CLOSING_QUALITY`) and a voxel closing of the hits
@@ -45,7 +48,7 @@ MAX_FACES = {"draft": 8000, "normal": 20000, "high": 60000}
 #: The earlier meshing's presets (full-ball grids), for ``meshing="closing"``.
 CLOSING_QUALITY = {"draft": (12, 48, 64), "normal": (20, 64, 96), "high": (42, 96, 128)}
 
-MESHINGS = ("fusion", "closing")
+MESHINGS = ("poisson", "fusion", "closing")
 
 #: The query domain's radius (normalised units), as training samples it (ddfho.ddf.sampling).
 DOMAIN_RADIUS = 1.0
@@ -94,13 +97,14 @@ class Reconstructor:
             checkpoint; :mod:`ddfho.calibration`, which scores the points only), else 0.8.
         outlier_radius, min_neighbours: points with fewer neighbours within the radius
             (normalised units) are dropped from the point cloud.
-        meshing: "fusion" (depth fusion of the query views) or "closing" (the earlier
-            voxel closing of the hits, on the earlier full-ball grids).
+        meshing: "poisson" (Poisson reconstruction of the query views' oriented hits),
+            "fusion" (depth fusion of the query views) or "closing" (the earlier voxel
+            closing of the hits, on the earlier full-ball grids).
     """
 
     def __init__(self, model, cfg, quality: str = "normal", chunk: int = 32768, threshold: float | None = None,
                  device: str | torch.device = "cpu", outlier_radius: float = 0.05, min_neighbours: int = 8,
-                 meshing: str = "fusion"):
+                 meshing: str = "poisson"):
         if quality not in QUALITY:
             raise DdfhoError(f"unknown quality '{quality}'; choose one of {', '.join(QUALITY)}")
         if meshing not in MESHINGS:
@@ -110,7 +114,7 @@ class Reconstructor:
         self.device = torch.device(device)
         self.quality = quality
         self.meshing = meshing
-        table = QUALITY if meshing == "fusion" else CLOSING_QUALITY
+        table = CLOSING_QUALITY if meshing == "closing" else QUALITY
         self.views, self.grid, self.resolution = table[quality]
         self.max_faces = MAX_FACES[quality]
         self.chunk = chunk
@@ -167,7 +171,7 @@ class Reconstructor:
         with torch.no_grad():
             pyramid = self.model.encode_image(batch)
             radius = DOMAIN_RADIUS
-            if self.meshing == "fusion":
+            if self.meshing != "closing":
                 centre, half = self._object_bound(pyramid, batch, progress)
                 grids = view_grids(self.views, self.grid, centre=centre, half=half, radius=radius)
                 start = 0.1
@@ -257,13 +261,30 @@ class Reconstructor:
         return points, SurfaceMesh(verts, faces, normals)
 
     # ------------------------------------------------------------------ the mesh
+    def mesh_answers(self, grids, vis, dist, hand=None, points_n=None):
+        """The DDF's mesh (:class:`ddfho.recon.meshing.SurfaceMesh`, normalised frame) from
+        its answers ``vis``, ``dist`` (N,) on the query views ``grids``, by this
+        reconstructor's meshing; ``hand`` as in :meth:`__call__`; ``points_n``: the
+        point cloud (:meth:`_points`; made when not given)."""
+        from ddfho.recon.fusion import mesh_from_views
+        from ddfho.recon.meshing import mesh_from_points
+        from ddfho.recon.poisson import mesh_by_poisson
+
+        if self.meshing == "poisson":
+            return mesh_by_poisson(grids, vis, dist, resolution=self.resolution, threshold=self.points_threshold,
+                                   hand=hand, max_faces=self.max_faces, outlier_radius=self.outlier_radius,
+                                   min_neighbours=self.min_neighbours)
+        if points_n is None:
+            points_n = self._points(grids, vis, dist)
+        if self.meshing == "fusion":
+            return mesh_from_views(grids, vis, dist, resolution=self.resolution, threshold=self.threshold,
+                                   hand=hand, max_faces=self.max_faces, points=points_n)
+        return mesh_from_points(points_n, resolution=self.resolution)
+
     def __call__(self, item: dict, progress=None, hand=None) -> Reconstruction:
         """The mesh of one item; ``hand``: optional (vertices (V, 3), faces (F, 3)) of
         the hand in the normalised frame (:func:`ddfho.recon.hygiene.hand_mesh_normalised`):
         the object is cut back where it enters the hand."""
-        from ddfho.recon.fusion import mesh_from_views
-        from ddfho.recon.meshing import mesh_from_points
-
         if keys.HAND_TO_NORM not in item:
             raise DdfhoError(f"the input lacks '{keys.HAND_TO_NORM}'; build inputs with ddfho.data (batch contract)")
         if self.cfg.model.kind == "sdf":
@@ -271,11 +292,7 @@ class Reconstructor:
         else:
             grids, vis, dist = self.query_views(item, progress)
             points_n = self._points(grids, vis, dist)
-            if self.meshing == "fusion":
-                mesh = mesh_from_views(grids, vis, dist, resolution=self.resolution, threshold=self.threshold,
-                                       hand=hand, max_faces=self.max_faces, points=points_n)
-            else:
-                mesh = mesh_from_points(points_n, resolution=self.resolution)
+            mesh = self.mesh_answers(grids, vis, dist, hand, points_n)
         n2c = item[keys.NORM_TO_CAM].double().numpy()
         n2h = np.linalg.inv(item[keys.HAND_TO_NORM].double().numpy())
         return Reconstruction(

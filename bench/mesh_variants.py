@@ -1,0 +1,203 @@
+"""Meshing variants scored on the model's cached answers, so that a choice of meshing
+is measured on the same rays, not on a re-run of the model.
+
+    # once: the model's query views and answers for the first N samples of a split
+    nice .venv/bin/python bench/mesh_variants.py cache --data data/eval-v --split val --limit 48 \\
+        --quality draft --out runs/meshvar/val-draft [--checkpoint CK]
+    # then any number of variants on that cache (a table row each, overall and per category)
+    .venv/bin/python bench/mesh_variants.py score runs/meshvar/val-draft --variant shipped --variant no-slab
+
+Each row gives the DDF points' and the mesh's F-5 / F-10 / CD x1e4 (as ``ddfho
+evaluate`` scores them: in the true hand frame, 12,000 samples of the mesh), the mesh's
+mean normal angle to the true surface (degrees), its faces and pieces, and the meshing
+time per sample.  The variants are :data:`VARIANTS`: keyword arguments of
+:func:`ddfho.recon.fusion.mesh_from_views`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+#: Named meshing variants: keyword arguments of mesh_from_views on top of what
+#: Reconstructor passes (the mesh threshold, the hand, the face budget, the points).
+VARIANTS = {
+    "shipped": {},
+    "no-slab": {"points": None},
+    "t0.5": {"threshold": 0.5},
+    "t0.5-no-slab": {"threshold": 0.5, "points": None},
+    # Poisson reconstruction of the oriented hits (ddfho.recon.poisson), at the points' threshold
+    "poisson": {"method": "poisson"},
+    "poisson-s0.5": {"method": "poisson", "smooth_sigma": 0.5},
+    "poisson-s1.5": {"method": "poisson", "smooth_sigma": 1.5},
+    "poisson-s2": {"method": "poisson", "smooth_sigma": 2.0},
+    "poisson-t0.35": {"method": "poisson", "threshold": 0.35},
+    "poisson-t0.65": {"method": "poisson", "threshold": 0.65},
+    "poisson-t0.8": {"method": "poisson", "threshold": 0.8},
+    # the hits moved inwards along their normals by 2, 3 and 4 mm (0.01 normalised units = 2 mm)
+    "poisson-in2": {"method": "poisson", "offset": 0.010},
+    "poisson-in3": {"method": "poisson", "offset": 0.015},
+    "poisson-in4": {"method": "poisson", "offset": 0.020},
+    "poisson-t0.65-in3": {"method": "poisson", "threshold": 0.65, "offset": 0.015},
+    # each hit weighted by its visibility: full weight from 0.9 (0.8) on, down to 0.1 at the threshold
+    "poisson-w0.9": {"method": "poisson", "confidence": 0.9},
+    "poisson-w0.8": {"method": "poisson", "confidence": 0.8},
+    "poisson-w0.9-t0.35": {"method": "poisson", "confidence": 0.9, "threshold": 0.35},
+    # each hit's area divided by the views that confirm it (a hit near its height), not all that could see it
+    "poisson-confirm": {"method": "poisson", "coverage": "confirming"},
+    # the level set through the nearby hits' indicator (Gaussian of 2 / 4 voxels), not one global level
+    "poisson-local2": {"method": "poisson", "local_iso": 2.0},
+    "poisson-local4": {"method": "poisson", "local_iso": 4.0},
+    "poisson-confirm-local2": {"method": "poisson", "coverage": "confirming", "local_iso": 2.0},
+    "poisson-local3": {"method": "poisson", "local_iso": 3.0},
+    "poisson-local3-s1.5": {"method": "poisson", "local_iso": 3.0, "smooth_sigma": 1.5},
+}
+
+
+def _cache(args) -> int:
+    import torch
+
+    from ddfho.checkpoint import load_model
+    from ddfho.data.factory import build_dataset, scoring_config
+    from ddfho.default_model import resolve_checkpoint
+    from ddfho.recon.hygiene import hand_mesh_normalised
+    from ddfho.recon.reconstruct import Reconstructor
+
+    torch.set_num_threads(args.threads)
+    ck = resolve_checkpoint(args.checkpoint)
+    model, cfg = load_model(ck, map_location="cpu")
+    dataset = build_dataset(args.data, args.split, scoring_config(cfg), train=False)
+    recon = Reconstructor(model, cfg, quality=args.quality)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    n = min(args.limit, len(dataset))
+    for i in range(n):
+        path = out / f"{i:04d}.npz"
+        if path.is_file():
+            continue
+        item = dataset.get(i, extras=False)
+        grids, vis, dist = recon.query_views(item)
+        hv, hf = hand_mesh_normalised(dataset.builder, dataset.observed_record(i))
+        gt_v, gt_f, cam_to_hand = dataset.ground_truth(i)
+        tmp = out / f".{i:04d}.tmp.npz"
+        np.savez(tmp, views=recon.views, size=recon.grid, centre=grids.centre, half=grids.half,
+                 radius=grids.radius, vis=vis.astype(np.float32), dist=dist.astype(np.float32),
+                 hand_v=hv, hand_f=hf, gt_v=gt_v, gt_f=gt_f, cam_to_hand=cam_to_hand,
+                 norm_to_cam=item["norm_to_cam"].double().numpy() if "norm_to_cam" in item else np.eye(4),
+                 category=dataset.category_name(i))
+        tmp.replace(path)
+        print(f"cached {i + 1}/{n}", flush=True)
+    meta = {"checkpoint": str(ck), "data": args.data, "split": args.split, "quality": args.quality,
+            "mesh_threshold": recon.threshold, "points_threshold": recon.points_threshold,
+            "max_faces": recon.max_faces, "resolution": recon.resolution}
+    (out / "meta.json").write_text(json.dumps(meta, indent=1))
+    return 0
+
+
+def _score_one(z, meta, kwargs):
+    from ddfho.errors import DdfhoError
+    from ddfho.evaluate import N_SURFACE
+    from ddfho.metrics import evaluate_points, normal_angle, sample_surface
+    from ddfho.recon.fusion import mesh_from_views, view_grids
+    from ddfho.recon.meshing import remove_outliers
+
+    grids = view_grids(int(z["views"]), int(z["size"]), centre=z["centre"], half=float(z["half"]),
+                       radius=float(z["radius"]))
+    vis, dist = z["vis"].astype(np.float64), z["dist"].astype(np.float64)
+    hit = vis > meta["points_threshold"]
+    pts = remove_outliers(grids.origins[hit] + dist[hit, None] * grids.directions[hit], 0.05, 8)
+    n2h = z["cam_to_hand"] @ z["norm_to_cam"]
+    to_hand = lambda p: p @ n2h[:3, :3].T + n2h[:3, 3]  # noqa: E731
+    i = int(z["seed"]) if "seed" in z else 0
+    gt = sample_surface(z["gt_v"], z["gt_f"], n=N_SURFACE, seed=i)
+    p = to_hand(pts)
+    if len(p) > N_SURFACE:
+        p = p[np.random.default_rng(i).choice(len(p), N_SURFACE, replace=False)]
+    on_points = evaluate_points(p, gt)
+    kwargs = dict(kwargs)
+    method = kwargs.pop("method", "fusion")
+    if method == "poisson":
+        from ddfho.recon.poisson import mesh_by_poisson as mesh_fn
+
+        args = {"resolution": meta["resolution"], "threshold": meta["points_threshold"],
+                "hand": (z["hand_v"], z["hand_f"]), "max_faces": meta["max_faces"], **kwargs}
+    else:
+        mesh_fn = mesh_from_views
+        args = {"resolution": meta["resolution"], "threshold": meta["mesh_threshold"],
+                "hand": (z["hand_v"], z["hand_f"]), "max_faces": meta["max_faces"], "points": pts, **kwargs}
+    start = time.perf_counter()
+    try:
+        mesh = mesh_fn(grids, vis, dist, **args)
+    except DdfhoError:
+        return on_points, evaluate_points(np.zeros((0, 3)), gt), None, 0, 0, time.perf_counter() - start
+    seconds = time.perf_counter() - start
+    mv = to_hand(mesh.vertices)
+    on_mesh = evaluate_points(sample_surface(mv, mesh.faces, n=N_SURFACE, seed=i), gt)
+    deg = normal_angle(mv, mesh.faces, z["gt_v"], z["gt_f"], n=N_SURFACE, seed=i)
+    import trimesh
+
+    pieces = len(trimesh.graph.connected_components(trimesh.Trimesh(mv, mesh.faces, process=False).face_adjacency,
+                                                        nodes=np.arange(len(mesh.faces)), min_len=1))
+    return on_points, on_mesh, deg, len(mesh.faces), pieces, seconds
+
+
+def _score(args) -> int:
+    import torch
+
+    torch.set_num_threads(args.threads)
+    folder = Path(args.cache)
+    meta = json.loads((folder / "meta.json").read_text())
+    files = sorted(folder.glob("[0-9]*.npz"))[: args.limit]
+    print(f"{len(files)} cached samples of {meta['data']} {meta['split']} ({meta['quality']}), "
+          f"mesh threshold {meta['mesh_threshold']}, points threshold {meta['points_threshold']}")
+    print("| variant | points F-5 / F-10 / CD | mesh F-5 / F-10 / CD | normals | precision / recall at 5 mm | faces (median) | pieces (mean) "
+          "| s / sample | per category mesh F-5 |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name in args.variant:
+        kwargs = VARIANTS[name]
+        rows = []
+        for f in files:
+            z = dict(np.load(f, allow_pickle=False))
+            z["seed"] = int(f.stem)
+            rows.append((str(z["category"]), *_score_one(z, meta, kwargs)))
+        mean = lambda key, which: float(np.mean([r[which][key] for r in rows]))  # noqa: E731
+        cats = {}
+        for r in rows:
+            cats.setdefault(r[0], []).append(r[2]["f@5mm"])
+        degs = [r[3] for r in rows if r[3] is not None]
+        print(f"| {name} | {mean('f@5mm', 1):.3f} / {mean('f@10mm', 1):.3f} / {mean('cd_x1e4', 1):.2f} | "
+              f"{mean('f@5mm', 2):.3f} / {mean('f@10mm', 2):.3f} / {mean('cd_x1e4', 2):.2f} | "
+              f"{np.mean(degs):.1f} | P/R@5 points {mean('precision@5mm', 1):.3f}/{mean('recall@5mm', 1):.3f} "
+              f"mesh {mean('precision@5mm', 2):.3f}/{mean('recall@5mm', 2):.3f} | {int(np.median([r[4] for r in rows]))} | {np.mean([r[5] for r in rows]):.1f} | "
+              f"{np.mean([r[6] for r in rows]):.2f} | "
+              + ", ".join(f"{c} {np.mean(v):.2f}" for c, v in sorted(cats.items())) + " |", flush=True)
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("cache", help="the model's answers on the first samples of a split")
+    c.add_argument("--data", required=True)
+    c.add_argument("--split", default="val")
+    c.add_argument("--limit", type=int, default=48)
+    c.add_argument("--quality", default="draft")
+    c.add_argument("--checkpoint", default=None)
+    c.add_argument("--out", required=True)
+    c.add_argument("--threads", type=int, default=1)
+    s = sub.add_parser("score", help="meshing variants on a cache")
+    s.add_argument("cache")
+    s.add_argument("--variant", action="append", choices=sorted(VARIANTS), required=True)
+    s.add_argument("--limit", type=int, default=None)
+    s.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args(argv)
+    return _cache(args) if args.cmd == "cache" else _score(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

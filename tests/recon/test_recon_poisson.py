@@ -1,0 +1,139 @@
+"""Poisson meshing of the query views' oriented hits (ddfho.recon.poisson), the default
+DDF-HO meshing: exact DDFs of analytic shapes, a part only some views see, the hand
+cut-back, the face budget, and degenerate inputs."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from ddfho.ddf.casting import RayCaster
+from ddfho.errors import DdfhoError
+from ddfho.metrics import sample_surface
+from ddfho.recon.fusion import MIN_HITS, view_grids
+from ddfho.recon.hygiene import is_closed_manifold, penetration_volume
+from ddfho.recon.poisson import mesh_by_poisson, oriented_hits
+from tests.recon.test_recon_fusion import SHAPES, _bowl, _voxel, exact_ddf
+
+
+@pytest.mark.parametrize("name", list(SHAPES))
+def test_exact_ddf_meshes_within_a_voxel_and_closed(name):
+    gt = SHAPES[name]()
+    grids, vis, dist = exact_ddf(gt)
+    m = mesh_by_poisson(grids, vis, dist, resolution=64, threshold=0.5)
+    h = _voxel(grids, vis, dist, 64)
+    tm = trimesh.Trimesh(m.vertices, m.faces, process=False)
+    assert tm.is_watertight and tm.is_winding_consistent and is_closed_manifold(m.faces)
+    assert tm.volume == pytest.approx(gt.volume, rel=0.05)  # outward, and the bowl's cavity stays open
+    _, d_mesh, _ = trimesh.proximity.closest_point(gt, sample_surface(tm, n=4000, seed=0))
+    d_true = tm.nearest.on_surface(sample_surface(gt, n=4000, seed=1))[1]
+    for d in (d_mesh, d_true):
+        assert np.percentile(d, 95) < h and d.mean() < h / 3, (np.percentile(d, 95) / h, d.mean() / h)
+    _, _, tri = trimesh.proximity.closest_point(gt, m.vertices)
+    assert np.mean(np.einsum("ij,ij->i", m.normals, gt.face_normals[tri]) > 0.5) > 0.95
+
+
+def test_each_hit_faces_its_viewer_and_the_views_sum_to_the_surface():
+    gt = SHAPES["sphere"]()
+    grids, vis, dist = exact_ddf(gt)
+    points, area, rays = oriented_hits(grids, vis, dist, 0.5)
+    assert np.all(np.einsum("ij,ij->i", area, grids.directions[rays]) < 0)  # towards the viewer
+    outward = points / np.linalg.norm(points, axis=1, keepdims=True)
+    n = area / np.linalg.norm(area, axis=1, keepdims=True)
+    assert np.median(np.einsum("ij,ij->i", n, outward)) > 0.99
+    # the views' elements add up to the sphere's area (each view covers what it sees)
+    assert np.linalg.norm(area, axis=1).sum() == pytest.approx(gt.area, rel=0.03)
+
+
+def test_the_inside_of_a_bowl_counts_only_the_views_that_see_it():
+    gt = _bowl()
+    grids, vis, dist = exact_ddf(gt)
+    points, area, _ = oriented_hits(grids, vis, dist, 0.5)
+    # the cavity's floor (normals up, below the rim): as much area as the views see of it
+    # from above, not divided by the views below that the bowl hides it from
+    assert np.linalg.norm(area, axis=1).sum() == pytest.approx(gt.area, rel=0.06)
+    m = mesh_by_poisson(grids, vis, dist, resolution=64, threshold=0.5)
+    assert not trimesh.Trimesh(m.vertices, m.faces, process=False).contains([[0.0, 0.0, -0.1]])[0]
+
+
+def test_a_part_only_some_views_see_is_kept():
+    # a sphere with a thin fin that five of the 16 views see and the others see through
+    # (their rays answer as for the sphere alone): misses say nothing, so the fin stays
+    sphere = SHAPES["sphere"]()
+    fin = trimesh.creation.box((0.3, 0.3, 0.03))
+    fin.apply_translation([0.5, 0.0, 0.0])
+    gt = trimesh.util.concatenate([sphere, fin])
+    grids, vis, dist = exact_ddf(gt)
+    hit_s, dist_s = RayCaster(sphere)(grids.origins, grids.directions)
+    view = np.repeat(np.arange(len(grids.dirs)), grids.mask.reshape(len(grids.dirs), -1).sum(1))
+    blind = ~np.isin(view, [0, 3, 6, 9, 12])
+    vis[blind], dist[blind] = hit_s[blind].astype(float), dist_s[blind]
+    h = _voxel(grids, vis, dist, 64)
+    m = mesh_by_poisson(grids, vis, dist, resolution=64, threshold=0.5)
+    on_fin = sample_surface(fin, n=3000, seed=0)
+    on_fin = on_fin[on_fin[:, 0] > 0.45]
+    d = trimesh.Trimesh(m.vertices, m.faces).nearest.on_surface(on_fin)[1]
+    assert np.percentile(d, 75) < 2 * h, np.percentile(d, 75) / h
+    assert is_closed_manifold(m.faces)
+
+
+def test_a_stray_hit_far_away_is_dropped():
+    gt = SHAPES["sphere"]()
+    grids, vis, dist = exact_ddf(gt)
+    miss = np.nonzero(vis < 0.5)[0][:10]
+    vis[miss], dist[miss] = 1.0, 0.1
+    m = mesh_by_poisson(grids, vis, dist, resolution=64, threshold=0.5)
+    assert np.linalg.norm(m.vertices, axis=1).max() < 0.45
+
+
+def test_the_object_is_cut_back_where_it_enters_the_hand():
+    gt = SHAPES["box"]()
+    hand = trimesh.creation.icosphere(4, radius=0.15)
+    hand.apply_translation([0.3, 0.0, 0.0])
+    grids, vis, dist = exact_ddf(gt)
+    h = _voxel(grids, vis, dist, 64)
+    before = mesh_by_poisson(grids, vis, dist, resolution=64, threshold=0.5)
+    after = mesh_by_poisson(grids, vis, dist, resolution=64, threshold=0.5, hand=(hand.vertices, hand.faces))
+    vol_before = penetration_volume(before.vertices, before.faces, hand.vertices, hand.faces, step=h / 2)
+    vol_after = penetration_volume(after.vertices, after.faces, hand.vertices, hand.faces, step=h / 2)
+    assert vol_before > 0.5 * 0.5 * hand.volume
+    assert vol_after < 0.05 * vol_before
+    assert is_closed_manifold(after.faces)
+    assert np.linalg.norm(after.vertices - [0.3, 0.0, 0.0], axis=1).min() > 0.15 - h
+
+
+def test_the_face_budget_is_kept_and_the_mesh_stays_closed():
+    grids, vis, dist = exact_ddf(SHAPES["sphere"]())
+    m = mesh_by_poisson(grids, vis, dist, resolution=96, threshold=0.5, max_faces=3000)
+    assert len(m.faces) <= 3000 and is_closed_manifold(m.faces)
+    assert np.abs(np.linalg.norm(m.vertices, axis=1) - 0.4).max() < 0.02
+
+
+@pytest.mark.parametrize("n_hits", [0, 5, MIN_HITS - 1])
+def test_no_or_a_handful_of_hits_is_a_clear_error(n_hits):
+    grids = view_grids(12, 44)
+    vis = np.zeros(len(grids.origins))
+    dist = np.full(len(grids.origins), 0.5)
+    vis[np.random.default_rng(0).choice(len(vis), n_hits, replace=False)] = 0.99
+    with pytest.raises(DdfhoError, match=r"found no object surface: \d+ of \d+ rays hit"):
+        mesh_by_poisson(grids, vis, dist, threshold=0.5)
+
+
+def test_scattered_stray_hits_give_an_error_or_a_closed_mesh_never_a_crash():
+    grids = view_grids(12, 44)
+    rng = np.random.default_rng(1)
+    vis = np.zeros(len(grids.origins))
+    vis[rng.choice(len(vis), 400, replace=False)] = 0.99
+    dist = rng.uniform(0.2, 1.8, len(vis))
+    for radius in (0.05, None):  # with and without the outlier filter
+        try:
+            m = mesh_by_poisson(grids, vis, dist, threshold=0.5, outlier_radius=radius)
+        except DdfhoError as exc:
+            assert "object" in str(exc)
+        else:
+            assert is_closed_manifold(m.faces)
+
+
+def test_mismatched_answers_are_refused():
+    grids = view_grids(4, 10)
+    with pytest.raises(DdfhoError, match="one visibility and one distance per query ray"):
+        mesh_by_poisson(grids, np.ones(3), np.ones(3))
