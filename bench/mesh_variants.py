@@ -5,13 +5,12 @@ is measured on the same rays, not on a re-run of the model.
     nice .venv/bin/python bench/mesh_variants.py cache --data data/eval-v --split val --limit 48 \\
         --quality draft --out runs/meshvar/val-draft [--checkpoint CK]
     # then any number of variants on that cache (a table row each, overall and per category)
-    .venv/bin/python bench/mesh_variants.py score runs/meshvar/val-draft --variant shipped --variant no-slab
+    .venv/bin/python bench/mesh_variants.py score runs/meshvar/val-draft --variant poisson --variant fusion
 
 Each row gives the DDF points' and the mesh's F-5 / F-10 / CD x1e4 (as ``ddfho
 evaluate`` scores them: in the true hand frame, 12,000 samples of the mesh), the mesh's
 mean normal angle to the true surface (degrees), its faces and pieces, and the meshing
-time per sample.  The variants are :data:`VARIANTS`: keyword arguments of
-:func:`ddfho.recon.fusion.mesh_from_views`.
+time per sample.  The variants are :data:`VARIANTS`.
 """
 
 from __future__ import annotations
@@ -24,38 +23,18 @@ from pathlib import Path
 
 import numpy as np
 
-#: Named meshing variants: keyword arguments of mesh_from_views on top of what
-#: Reconstructor passes (the mesh threshold, the hand, the face budget, the points).
+#: Named meshing variants: keyword arguments of mesh_by_poisson ("method": "poisson") or
+#: mesh_from_views (the fusion) on top of what Reconstructor passes (the threshold, the
+#: hand, the face budget; the fusion also the points).
 VARIANTS = {
-    "shipped": {},
-    "no-slab": {"points": None},
-    "t0.5": {"threshold": 0.5},
-    "t0.5-no-slab": {"threshold": 0.5, "points": None},
-    # Poisson reconstruction of the oriented hits (ddfho.recon.poisson), at the points' threshold
+    "fusion": {},  # the depth fusion with the kept-points slab, as shipped before Poisson
+    "fusion-no-slab": {"points": None},
+    "fusion-t0.5": {"threshold": 0.5},
+    # Poisson reconstruction of the oriented hits (ddfho.recon.poisson, the default), at the points' threshold
     "poisson": {"method": "poisson"},
-    "poisson-s0.5": {"method": "poisson", "smooth_sigma": 0.5},
+    "poisson-global-iso": {"method": "poisson", "local_iso": None},
     "poisson-s1.5": {"method": "poisson", "smooth_sigma": 1.5},
-    "poisson-s2": {"method": "poisson", "smooth_sigma": 2.0},
-    "poisson-t0.35": {"method": "poisson", "threshold": 0.35},
     "poisson-t0.65": {"method": "poisson", "threshold": 0.65},
-    "poisson-t0.8": {"method": "poisson", "threshold": 0.8},
-    # the hits moved inwards along their normals by 2, 3 and 4 mm (0.01 normalised units = 2 mm)
-    "poisson-in2": {"method": "poisson", "offset": 0.010},
-    "poisson-in3": {"method": "poisson", "offset": 0.015},
-    "poisson-in4": {"method": "poisson", "offset": 0.020},
-    "poisson-t0.65-in3": {"method": "poisson", "threshold": 0.65, "offset": 0.015},
-    # each hit weighted by its visibility: full weight from 0.9 (0.8) on, down to 0.1 at the threshold
-    "poisson-w0.9": {"method": "poisson", "confidence": 0.9},
-    "poisson-w0.8": {"method": "poisson", "confidence": 0.8},
-    "poisson-w0.9-t0.35": {"method": "poisson", "confidence": 0.9, "threshold": 0.35},
-    # each hit's area divided by the views that confirm it (a hit near its height), not all that could see it
-    "poisson-confirm": {"method": "poisson", "coverage": "confirming"},
-    # the level set through the nearby hits' indicator (Gaussian of 2 / 4 voxels), not one global level
-    "poisson-local2": {"method": "poisson", "local_iso": 2.0},
-    "poisson-local4": {"method": "poisson", "local_iso": 4.0},
-    "poisson-confirm-local2": {"method": "poisson", "coverage": "confirming", "local_iso": 2.0},
-    "poisson-local3": {"method": "poisson", "local_iso": 3.0},
-    "poisson-local3-s1.5": {"method": "poisson", "local_iso": 3.0, "smooth_sigma": 1.5},
 }
 
 

@@ -18,10 +18,14 @@ The oriented elements are splatted (trilinearly) onto a voxel grid as a vector f
 ``V``; the indicator ``chi`` of the solid solves ``Laplace(chi) = div(V)``
 (Kazhdan, Bolitho and Hoppe 2006), here by FFT on the grid (a Gaussian of
 ``smooth_sigma`` voxels smooths it).  The periodic solution differs from the
-indicator by a constant only, so a margin of a few voxels suffices.  The level set
-is ``chi`` = the mean of ``chi`` at the hits (as Kazhdan et al.), taken by marching
-cubes on the signed field ``(iso - chi)`` (scaled so that 1 is about three voxels),
-after the hygiene shared with the other meshings (:mod:`ddfho.recon.hygiene`).
+indicator by a constant only, so a margin of a few voxels suffices.  Kazhdan et al. take
+the level set at the mean of ``chi`` over the hits; a part about as thin as the
+smoothing (a knife's blade) peaks lower than that, so here the level is local: the
+mean of ``chi`` over the hits within about :data:`LOCAL_ISO_SIGMA` voxels (the global
+mean where there are none).  Marching cubes takes it on the signed field
+``iso - chi`` (scaled so that 1 is about three voxels), after the hygiene shared with
+the other meshings (:mod:`ddfho.recon.hygiene`); an inside part that holds at least
+1 % of the hits stays whatever its volume (a thin part the smoothing cut off).
 
 Unlike the depth fusion it never carves a part that some views see through: only
 hits count, misses say nothing, which suits a model whose visibility is right where
@@ -46,12 +50,18 @@ __all__ = ["oriented_hits", "indicator_field", "mesh_by_poisson", "POISSON_SMOOT
 #: Gaussian smoothing of the indicator, voxels.
 POISSON_SMOOTH_SIGMA = 1.0
 
+#: Reach of the local iso-level (Gaussian, voxels).  3 against one global level, on 48
+#: val samples at draft (docs/BENCHMARKS.md, "Meshing: Poisson"): mesh F@5mm 0.412 ->
+#: 0.420, normals 41 -> 49 deg off; the true DDF of the knife example meshes to F@5mm
+#: 0.59 -> 0.95 at draft (its blade is about two voxels thick).
+LOCAL_ISO_SIGMA = 3.0
+
 #: Largest slope of a depth map that a normal is taken from (a grazing ray's gradient
 #: across a silhouette is not a surface's).
 MAX_SLOPE = 10.0
 
 
-def oriented_hits(grids: ViewGrids, vis, dist, threshold: float, coverage: str = "seeing"):
+def oriented_hits(grids: ViewGrids, vis, dist, threshold: float):
     """The hits of the query views and their area vectors.
 
     vis, dist: (N,) visibility probability and hit distance of ``grids``' rays;
@@ -90,34 +100,10 @@ def oriented_hits(grids: ViewGrids, vis, dist, threshold: float, coverage: str =
     n = normal[rays] / np.linalg.norm(normal[rays], axis=1, keepdims=True)
     points = grids.origins[rays] + dist[rays, None] * grids.directions[rays]
     cos = np.clip(n @ (-grids.dirs).T, 0.0, None)  # (H, V)
-    if coverage == "seeing":
-        counted = ~_occluded(grids, hit, height, points)
-    else:
-        counted = _confirming(grids, hit, height, points)
-    coverage = (cos * counted).sum(axis=1)  # c(n): (H,)
+    coverage = (cos * ~_occluded(grids, hit, height, points)).sum(axis=1)  # c(n): (H,)
     # a ray covers s^2 / cos of surface and the views cover it c / cos times over: s^2 n / c
     area = step**2 * n / np.maximum(coverage, 0.1)[:, None]
     return points, area, rays
-
-
-def _confirming(grids: ViewGrids, hit: np.ndarray, height: np.ndarray, points: np.ndarray,
-                tolerance: float = 2.5) -> np.ndarray:
-    """(H, V) bool: view ``k`` has a hit within ``tolerance`` ray spacings of point ``h``'s
-    height around its footprint (3 x 3 rays)."""
-    step = grids.spacing
-    rel = points - grids.centre
-    u = rel @ grids.axes_a.T
-    w = rel @ grids.axes_b.T
-    z = rel @ (-grids.dirs).T
-    i = np.rint((u + grids.half) / step).astype(int)
-    j = np.rint((w + grids.half) / step).astype(int)
-    k = np.broadcast_to(np.arange(len(grids.dirs))[None], i.shape)
-    out = np.zeros(i.shape, dtype=bool)
-    for di in (-1, 0, 1):
-        for dj in (-1, 0, 1):
-            ii, jj = np.clip(i + di, 0, grids.size - 1), np.clip(j + dj, 0, grids.size - 1)
-            out |= hit[k, ii, jj] & (np.abs(height[k, ii, jj] - z) <= tolerance * step)
-    return out
 
 
 def _occluded(grids: ViewGrids, hit: np.ndarray, height: np.ndarray, points: np.ndarray,
@@ -201,8 +187,7 @@ def _parts_with_hits(values: np.ndarray, points: np.ndarray, origin: np.ndarray,
 def mesh_by_poisson(grids: ViewGrids, vis, dist, resolution: int = 96, threshold: float = 0.5,
                     smooth_sigma: float = POISSON_SMOOTH_SIGMA, hand=None, max_faces: int | None = None,
                     min_component_fraction: float = 0.1, outlier_radius: float | None = 0.05,
-                    min_neighbours: int = 8, margin: int = 6, offset: float = 0.0,
-                    confidence: float | None = None, coverage: str = "seeing", local_iso: float | None = None,
+                    min_neighbours: int = 8, margin: int = 6, local_iso: float | None = LOCAL_ISO_SIGMA,
                     min_hit_fraction: float = 0.01):
     """Closed, outward-wound mesh of the DDF asked on ``grids`` (normalised frame), by
     Poisson reconstruction of its oriented hits (module docstring).
@@ -212,34 +197,29 @@ def mesh_by_poisson(grids: ViewGrids, vis, dist, resolution: int = 96, threshold
     smooth_sigma: Gaussian smoothing of the indicator (voxels); hand: optional
     (vertices (V, 3), faces (F, 3)) of the hand in the same frame (the object is cut
     back to the hand's skin); max_faces: decimate to at most this many faces;
-    outlier_radius, min_neighbours: hits with at most ``min_neighbours`` others within
-    ``outlier_radius`` (normalised units) are left out, as from the DDF's point cloud
+    min_component_fraction: inside parts smaller than this share of the largest go,
+    unless they hold ``min_hit_fraction`` of the hits; outlier_radius, min_neighbours:
+    hits with at most ``min_neighbours`` others within ``outlier_radius`` (normalised
+    units) are left out, as from the DDF's point cloud
     (:func:`ddfho.recon.meshing.remove_outliers`; ``None``: all hits count); margin:
-    free voxels around the hits' box.  Returns
+    free voxels around the hits' box; local_iso: reach of the local iso-level (voxels;
+    ``None``: one global level).  Returns
     :class:`ddfho.recon.meshing.SurfaceMesh`.  Raises DdfhoError when fewer than
     :data:`ddfho.recon.fusion.MIN_HITS` rays hit.
     """
     from skimage.measure import marching_cubes
 
     from ddfho.recon.hygiene import carve_hand, clean_solid, finish_mesh
-    from ddfho.recon.meshing import SurfaceMesh
+    from ddfho.recon.meshing import SurfaceMesh, not_isolated
 
     vis = np.asarray(vis, dtype=np.float64).reshape(-1)
     if len(vis) != len(grids.origins) or np.size(dist) != len(vis):
         raise DdfhoError(f"meshing needs one visibility and one distance per query ray ({len(grids.origins)}), "
                          f"got {len(vis)} and {np.size(dist)}")
-    from ddfho.recon.meshing import not_isolated
-
-    points, area, rays = oriented_hits(grids, vis, dist, threshold, coverage)
+    points, area, _ = oriented_hits(grids, vis, dist, threshold)
     if outlier_radius is not None:
         keep = not_isolated(points, outlier_radius, min_neighbours)
-        points, area, rays = points[keep], area[keep], rays[keep]
-    weight = np.ones(len(points))
-    if confidence is not None:
-        weight = np.clip((vis[rays] - threshold) / max(confidence - threshold, 1e-6), 0.1, 1.0)
-        area = area * weight[:, None]
-    if offset:
-        points = points - offset * area / np.linalg.norm(area, axis=1, keepdims=True)
+        points, area = points[keep], area[keep]
     if len(points) < MIN_HITS:
         raise DdfhoError(f"the model found no object surface: {len(points)} of {len(vis)} rays hit (need at least "
                          f"{MIN_HITS}); check the hand pose and the camera K, or use another checkpoint")
@@ -253,13 +233,13 @@ def mesh_by_poisson(grids: ViewGrids, vis, dist, resolution: int = 96, threshold
     dims += dims % 2
     chi = indicator_field(points, area, origin, h, dims, smooth_sigma)
     at_points = _sample(chi, points, origin, h)
-    iso = float(np.average(at_points, weights=weight))
+    iso = float(np.mean(at_points))
     if local_iso:
         # the level through the nearby hits (a thin part's indicator peaks lower than a
         # thick one's): chi's mean at the hits within about local_iso voxels, the global
         # mean where there are none
-        num = ndimage.gaussian_filter(_splat(points, (weight * at_points)[:, None], origin, h, dims)[0], local_iso)
-        den = ndimage.gaussian_filter(_splat(points, weight[:, None], origin, h, dims)[0], local_iso)
+        num = ndimage.gaussian_filter(_splat(points, at_points[:, None], origin, h, dims)[0], local_iso)
+        den = ndimage.gaussian_filter(_splat(points, np.ones((len(points), 1)), origin, h, dims)[0], local_iso)
         eps = 0.05 * float(np.median(_sample(den, points, origin, h)))
         iso = (num + eps * iso) / (den + eps)
     # scale: the indicator's slope at the hits, so that 1 is about three voxels (as the
@@ -269,11 +249,14 @@ def mesh_by_poisson(grids: ViewGrids, vis, dist, resolution: int = 96, threshold
                                     + _sample(gz, points, origin, h) ** 2)))
     if not slope > 0:
         raise DdfhoError("the model's hits do not agree on an object surface; check the inputs")
-    values = np.clip((iso - chi) * slope ** -1 / (3.0 * h), -1.0, 1.0).astype(np.float32)
-    values[[0, -1], :, :] = values[:, [0, -1], :] = values[:, :, [0, -1]] = 1.0
+    values = np.clip((iso - chi) / (slope * 3.0 * h), -1.0, 1.0).astype(np.float32)
+    values[[0, -1], :, :] = 1.0  # a free border: the level set is closed
+    values[:, [0, -1], :] = 1.0
+    values[:, :, [0, -1]] = 1.0
     if hand is not None:
         values = carve_hand(values, origin, h, np.asarray(hand[0]), np.asarray(hand[1]), truncation=3.0 * h)
-    values = clean_solid(values, min_component_fraction, keep=_parts_with_hits(values, points, origin, h, min_hit_fraction))
+    values = clean_solid(values, min_component_fraction,
+                         keep=_parts_with_hits(values, points, origin, h, min_hit_fraction))
     if not values.min() < 0:
         raise DdfhoError("the model's hits enclose no solid; the model saw no object")
     verts, faces, _, _ = marching_cubes(values, 0.0, spacing=(h, h, h), gradient_direction="ascent",
