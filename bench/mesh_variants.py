@@ -135,8 +135,8 @@ def _score(args) -> int:
     print(f"{len(files)} cached samples of {meta['data']} {meta['split']} ({meta['quality']}), "
           f"mesh threshold {meta['mesh_threshold']}, points threshold {meta['points_threshold']}")
     print("| variant | points F-5 / F-10 / CD | mesh F-5 / F-10 / CD | normals | precision / recall at 5 mm | faces (median) | pieces (mean) "
-          "| s / sample | per category mesh F-5 |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| s / sample | no mesh | per category mesh F-5 |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name in args.variant:
         kwargs = VARIANTS[name]
         rows = []
@@ -144,7 +144,13 @@ def _score(args) -> int:
             z = dict(np.load(f, allow_pickle=False))
             z["seed"] = int(f.stem)
             rows.append((str(z["category"]), *_score_one(z, meta, kwargs)))
-        mean = lambda key, which: float(np.mean([r[which][key] for r in rows]))  # noqa: E731
+        def mean(key, which):
+            """Mean over the samples; CD over its finite values (a sample without a mesh
+            has CD inf), as ddfho.reports.summarise averages."""
+            v = np.array([r[which][key] for r in rows], dtype=np.float64)
+            return float(np.mean(v[np.isfinite(v)])) if np.isfinite(v).any() else float("inf")
+
+        failed = sum(r[4] == 0 for r in rows)
         cats = {}
         for r in rows:
             cats.setdefault(r[0], []).append(r[2]["f@5mm"])
@@ -153,7 +159,7 @@ def _score(args) -> int:
               f"{mean('f@5mm', 2):.3f} / {mean('f@10mm', 2):.3f} / {mean('cd_x1e4', 2):.2f} | "
               f"{np.mean(degs):.1f} | P/R@5 points {mean('precision@5mm', 1):.3f}/{mean('recall@5mm', 1):.3f} "
               f"mesh {mean('precision@5mm', 2):.3f}/{mean('recall@5mm', 2):.3f} | {int(np.median([r[4] for r in rows]))} | {np.mean([r[5] for r in rows]):.1f} | "
-              f"{np.mean([r[6] for r in rows]):.2f} | "
+              f"{np.mean([r[6] for r in rows]):.2f} | {failed} | "
               + ", ".join(f"{c} {np.mean(v):.2f}" for c, v in sorted(cats.items())) + " |", flush=True)
     return 0
 

@@ -101,16 +101,15 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
                 else:
                     r = _reconstruct_observed(recon, dataset.builder, observed, rec)
                 # through the camera frame into the true hand frame (equal to r.*_hand without pose noise)
-                pts = r.points_camera @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
                 mesh_v = r.vertices_camera @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
-                if len(pts) > N_SURFACE:
-                    pts = pts[np.random.default_rng(i).choice(len(pts), N_SURFACE, replace=False)]
-                on_points = evaluate_points(pts, gt)
+                on_points = evaluate_points(_scored_points(r.points_camera, cam_to_hand, i), gt)
                 on_mesh = evaluate_points(sample_surface(mesh_v, r.faces, n=N_SURFACE, seed=i), gt)
                 on_mesh["normal_deg"] = normal_angle(mesh_v, r.faces, gt_v, gt_f, n=N_SURFACE, seed=i)
-            except DdfhoError:  # no object (or no hand) found: scores of an empty prediction
-                on_points = on_mesh = evaluate_points(np.zeros((0, 3)), gt)
-                on_mesh = {**on_mesh, "normal_deg": None}  # no mesh: left out of the mean
+            except DdfhoError:  # no mesh (or no hand found): the mesh scores as an empty prediction
+                on_mesh = {**evaluate_points(np.zeros((0, 3)), gt), "normal_deg": None}  # left out of the mean
+                # the points are scored on their own: a meshing that fails must not zero them
+                pts = np.zeros((0, 3)) if hands is not None else _points_without_mesh(recon, item)
+                on_points = evaluate_points(_scored_points(pts, cam_to_hand, i), gt)
             row.update({f"points_{k}": v for k, v in on_points.items()})
             row.update({f"mesh_{k}": v for k, v in on_mesh.items()})
             row["seconds"] = time.perf_counter() - start
@@ -155,6 +154,28 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
         if extra:
             result.update(extra)
         return result
+
+
+def _scored_points(points_camera: np.ndarray, cam_to_hand: np.ndarray, seed: int) -> np.ndarray:
+    """(M, 3) the prediction's points in the true hand frame (metres), at most
+    :data:`N_SURFACE` of them (a reproducible random subset)."""
+    pts = np.asarray(points_camera, dtype=np.float64).reshape(-1, 3) @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
+    if len(pts) > N_SURFACE:
+        pts = pts[np.random.default_rng(seed).choice(len(pts), N_SURFACE, replace=False)]
+    return pts
+
+
+def _points_without_mesh(recon, item) -> np.ndarray:
+    """(M, 3) camera-frame points of ``item`` when its mesh could not be made (none when
+    the model found no surface at all)."""
+    from ddfho.data import batch as keys
+
+    try:
+        points_n = recon.surface_points_n(item)
+    except DdfhoError:
+        return np.zeros((0, 3))
+    n2c = item[keys.NORM_TO_CAM].double().numpy()
+    return points_n @ n2c[:3, :3].T + n2c[:3, 3]
 
 
 def _reconstruct_observed(recon, builder, observed, true_record):

@@ -198,3 +198,24 @@ def test_a_hand_detected_as_left_is_scored_in_the_true_camera_frame(train_data, 
     # the prediction lies around that left hand in the photo's camera frame (mirrored back
     # from the model's mirrored view; without that it would sit on the true hand's side)
     np.testing.assert_allclose(got, truth * np.array([-1.0, 1.0, 1.0]), atol=1e-3)
+
+
+def test_a_sample_whose_mesh_fails_keeps_its_points_score(train_data, fixed_ck, tmp_path, monkeypatch):
+    from ddfho.evaluate import evaluate
+    from ddfho.recon.reconstruct import Reconstructor
+
+    ok = evaluate(fixed_ck, train_data, tmp_path / "ok", split="train", quality="draft", progress=False, limit=2)
+
+    def no_mesh(self, *args, **kwargs):
+        raise DdfhoError("the model's hits enclose no solid; the model saw no object")
+
+    monkeypatch.setattr(Reconstructor, "mesh_answers", no_mesh)
+    failed = evaluate(fixed_ck, train_data, tmp_path / "failed", split="train", quality="draft", progress=False,
+                      limit=2)
+    rows_ok, rows_failed = _rows(tmp_path / "ok"), _rows(tmp_path / "failed")
+    for a, b in zip(rows_ok, rows_failed):
+        assert float(a["points_f@10mm"]) > 0
+        assert float(b["points_f@10mm"]) == pytest.approx(float(a["points_f@10mm"]), abs=1e-6)  # scored as before
+        assert float(b["mesh_f@10mm"]) == 0.0 and b["mesh_normal_deg"] == ""  # the mesh: an empty prediction
+    assert failed["summary"]["points"]["overall"]["f@10mm"] == pytest.approx(
+        ok["summary"]["points"]["overall"]["f@10mm"], abs=1e-6)
