@@ -1,10 +1,10 @@
-"""Meshing methods side by side: the DDF's points, the earlier voxel closing and the
-depth fusion (and the SDF baseline, given its checkpoint), scored by `ddfho evaluate`
-on a documented subset of a split.
+"""Meshing methods side by side: the DDF's points, the Poisson meshing (the default), the
+depth fusion and the earlier voxel closing (and the SDF baseline, given its checkpoint),
+scored by `ddfho evaluate` on a documented subset of a split.
 
     # one evaluation per method and quality (run them beside each other, one thread each)
     nice -n 10 .venv/bin/python bench/meshing.py run --data data/synth4k --split test --every 8 \\
-        --quality draft --meshing fusion --out runs/meshing/fusion-draft [--checkpoint CK] [--threads 1]
+        --quality draft --meshing poisson --out runs/meshing/poisson-draft [--checkpoint CK] [--threads 1]
     # the tables (Markdown) from their reports
     .venv/bin/python bench/meshing.py table runs/meshing/fusion-draft runs/meshing/closing-draft ...
 
@@ -70,6 +70,8 @@ def _table(folders: list[str]) -> str:
 
 
 def main(argv=None) -> int:
+    from ddfho.recon.reconstruct import MESHINGS
+
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="one evaluation")
@@ -78,7 +80,7 @@ def main(argv=None) -> int:
     r.add_argument("--every", type=int, default=4, help="score every N-th sample (all categories)")
     r.add_argument("--limit", type=int)
     r.add_argument("--quality", default="draft")
-    r.add_argument("--meshing", default="fusion", choices=("fusion", "closing"))
+    r.add_argument("--meshing", default="poisson", choices=MESHINGS)
     r.add_argument("--checkpoint", help="default: the shipped model")
     r.add_argument("--threads", type=int, default=1)
     r.add_argument("--out", required=True)

@@ -1,9 +1,9 @@
 """Make docs/images/examples.png: the default model on the shipped examples.
 
 For each example (test-split photos the model never saw), the photo's hand-centred
-crop with three surfaces projected into it: the earlier voxel-closing mesh (grey
-shading), the depth-fusion mesh (coloured from the photo, as ``ddfho reconstruct``
-writes it) and the true object; the F-scores of each mesh against the true surface
+crop with three surfaces projected into it: the previous default meshing, the depth
+fusion (grey shading), the Poisson mesh (coloured from the photo, as ``ddfho
+reconstruct`` writes it) and the true object; both meshes cut back at the hand; the F-scores of each mesh against the true surface
 (docs/metrics.md) in the titles.
 
     .venv/bin/python docs/make_examples_figure.py [--checkpoint CK] [--quality draft] \\
@@ -64,15 +64,15 @@ def _meshes(ex, checkpoint, quality):
     t0 = time.perf_counter()
     verts, faces, colours = reconstruct_mesh(image, K, pose, checkpoint, quality=quality, colour=True)
     t1 = time.perf_counter()
-    from ddfho.recon.inputs import inference_item
+    from ddfho.recon.inputs import hand_mesh_of, inference_item
 
     model, cfg = load_model(checkpoint)
-    item, _ = inference_item(image, K, pose, cfg)
+    item, extra = inference_item(image, K, pose, cfg)
     with torch.no_grad():
-        old = Reconstructor(model, cfg, quality=quality, meshing="closing")(item)
+        old = Reconstructor(model, cfg, quality=quality, meshing="fusion")(item, hand=hand_mesh_of(extra))
     t2 = time.perf_counter()
-    return image, K, {"earlier meshing (voxel closing)": (old.vertices_camera, old.faces, None, t2 - t1),
-                      "depth fusion, photo colours": (verts, faces, colours, t1 - t0)}
+    return image, K, {"previous meshing (depth fusion)": (old.vertices_camera, old.faces, None, t2 - t1),
+                      "Poisson, photo colours": (verts, faces, colours, t1 - t0)}
 
 
 def main(argv=None) -> int:
