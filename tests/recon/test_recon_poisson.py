@@ -137,3 +137,23 @@ def test_mismatched_answers_are_refused():
     grids = view_grids(4, 10)
     with pytest.raises(DdfhoError, match="one visibility and one distance per query ray"):
         mesh_by_poisson(grids, np.ones(3), np.ones(3))
+
+
+def test_a_porous_surface_that_no_decimation_keeps_manifold_still_meets_the_face_budget():
+    from scipy import ndimage
+    from skimage.measure import marching_cubes
+
+    from ddfho.recon.hygiene import finish_mesh, level_set_mesh
+
+    # a ball riddled with thin tunnels, as a noisy model's indicator can be
+    noise = ndimage.gaussian_filter(np.random.default_rng(2).normal(size=(48, 48, 48)), 1.5)
+    ax = np.linspace(-1, 1, 48)
+    x, y, z = np.meshgrid(ax, ax, ax, indexing="ij")
+    values = np.maximum(5 * (np.sqrt(x**2 + y**2 + z**2) - 0.8), -noise / noise.std()).astype(np.float32)
+    values[[0, -1]] = values[:, [0, -1]] = values[:, :, [0, -1]] = 1.0
+    v, f, _, _ = marching_cubes(values, 0.0, allow_degenerate=False)
+    assert len(finish_mesh(v, f, 3000)[1]) > 3000  # decimation alone gives up
+    verts, faces, normals = level_set_mesh(values, np.zeros(3), 1.0, 3000)
+    assert len(faces) <= 3000 and is_closed_manifold(faces)
+    assert trimesh.Trimesh(verts, faces, process=False).volume > 0
+    assert np.allclose(np.linalg.norm(normals, axis=1), 1.0)

@@ -363,9 +363,7 @@ def mesh_from_views(grids: ViewGrids, vis, dist, resolution: int = 96, threshold
     Returns :class:`ddfho.recon.meshing.SurfaceMesh`.  Raises
     DdfhoError when fewer than :data:`MIN_HITS` rays hit.
     """
-    from skimage.measure import marching_cubes
-
-    from ddfho.recon.hygiene import carve_hand, clean_solid, finish_mesh
+    from ddfho.recon.hygiene import carve_hand, clean_solid, level_set_mesh
     from ddfho.recon.meshing import SurfaceMesh
 
     vis = np.asarray(vis, dtype=np.float64).reshape(-1)
@@ -401,7 +399,4 @@ def mesh_from_views(grids: ViewGrids, vis, dist, resolution: int = 96, threshold
     values = clean_solid(values, min_component_fraction, keep=kept)
     if not values.min() < 0:
         raise DdfhoError("the fused DDF has no inside; the model's hits do not agree on an object")
-    verts, faces, _, _ = marching_cubes(values, 0.0, spacing=(h, h, h), gradient_direction="ascent",
-                                        allow_degenerate=False)
-    verts, faces, normals = finish_mesh(verts.astype(np.float64) + field.origin, faces, max_faces)
-    return SurfaceMesh(verts, faces, normals)
+    return SurfaceMesh(*level_set_mesh(values, field.origin, h, max_faces))

@@ -13,7 +13,8 @@ On the signed field (negative inside, voxel grid), before the level set is taken
 On the triangle mesh (:func:`finish_mesh`): outward winding (positive signed volume),
 decimation to a face budget (quadric error, ``fast_simplification``: flat regions lose
 their triangles first), kept only when the result stays closed and manifold, and unit
-outward vertex normals.
+outward vertex normals.  :func:`level_set_mesh` does both steps and keeps the budget
+when no decimation stays manifold (marching cubes on a coarser step).
 
 :func:`penetration_volume` measures how much of a closed mesh lies inside the hand.
 """
@@ -25,7 +26,7 @@ from scipy import ndimage
 
 from ddfho.errors import DdfhoError
 
-__all__ = ["clean_solid", "carve_hand", "finish_mesh", "is_closed_manifold", "penetration_volume",
+__all__ = ["clean_solid", "carve_hand", "finish_mesh", "level_set_mesh", "is_closed_manifold", "penetration_volume",
            "signed_distance_to_hand", "hand_mesh_normalised"]
 
 
@@ -196,6 +197,23 @@ def finish_mesh(vertices: np.ndarray, faces: np.ndarray, max_faces: int | None =
                 v, f = dv, df
                 break
     return v, f, vertex_normals(v, f)
+
+
+def level_set_mesh(values: np.ndarray, origin: np.ndarray, h: float, max_faces: int | None = None):
+    """The closed, outward-wound mesh of ``values`` (X, Y, Z) < 0 (voxel (i, j, k) at
+    ``origin + h * (i, j, k)``, a free border), within ``max_faces``: marching cubes and
+    :func:`finish_mesh`; when no decimation pass keeps the mesh manifold (a surface with
+    many thin tunnels: quadric collapses pinch their edges), marching cubes again on every
+    2nd, then 3rd voxel, which is closed by construction.  Returns (vertices (V, 3),
+    faces (F, 3), normals (V, 3))."""
+    from skimage.measure import marching_cubes
+
+    for step in (1, 2, 3):
+        verts, faces, _, _ = marching_cubes(values, 0.0, spacing=(h, h, h), step_size=step, allow_degenerate=False)
+        out = finish_mesh(verts.astype(np.float64) + np.asarray(origin, dtype=np.float64), faces, max_faces)
+        if max_faces is None or len(out[1]) <= max_faces:
+            break
+    return out
 
 
 def penetration_volume(vertices: np.ndarray, faces: np.ndarray, hand_vertices: np.ndarray, hand_faces: np.ndarray,

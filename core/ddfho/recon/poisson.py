@@ -207,9 +207,7 @@ def mesh_by_poisson(grids: ViewGrids, vis, dist, resolution: int = 96, threshold
     :class:`ddfho.recon.meshing.SurfaceMesh`.  Raises DdfhoError when fewer than
     :data:`ddfho.recon.fusion.MIN_HITS` rays hit.
     """
-    from skimage.measure import marching_cubes
-
-    from ddfho.recon.hygiene import carve_hand, clean_solid, finish_mesh
+    from ddfho.recon.hygiene import carve_hand, clean_solid, level_set_mesh
     from ddfho.recon.meshing import SurfaceMesh, not_isolated
 
     vis = np.asarray(vis, dtype=np.float64).reshape(-1)
@@ -259,7 +257,4 @@ def mesh_by_poisson(grids: ViewGrids, vis, dist, resolution: int = 96, threshold
                          keep=_parts_with_hits(values, points, origin, h, min_hit_fraction))
     if not values.min() < 0:
         raise DdfhoError("the model's hits enclose no solid; the model saw no object")
-    verts, faces, _, _ = marching_cubes(values, 0.0, spacing=(h, h, h), gradient_direction="ascent",
-                                        allow_degenerate=False)
-    verts, faces, normals = finish_mesh(verts.astype(np.float64) + origin, faces, max_faces)
-    return SurfaceMesh(verts, faces, normals)
+    return SurfaceMesh(*level_set_mesh(values, origin, h, max_faces))

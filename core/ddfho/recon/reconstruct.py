@@ -234,7 +234,7 @@ class Reconstructor:
         the shared hygiene."""
         from skimage.measure import marching_cubes
 
-        from ddfho.recon.hygiene import carve_hand, clean_solid, finish_mesh
+        from ddfho.recon.hygiene import carve_hand, clean_solid, level_set_mesh
         from ddfho.recon.meshing import SurfaceMesh
 
         batch = _batched(item, self.device)
@@ -256,8 +256,7 @@ class Reconstructor:
         if hand is not None:
             values = carve_hand(values, origin, h, np.asarray(hand[0]), np.asarray(hand[1]), truncation=trunc)
         values = clean_solid(values)
-        verts, faces, _, _ = marching_cubes(values, 0.0, spacing=(h, h, h), allow_degenerate=False)
-        verts, faces, normals = finish_mesh(verts.astype(np.float64) + origin, faces, self.max_faces)
+        verts, faces, normals = level_set_mesh(values, origin, h, self.max_faces)
         return points, SurfaceMesh(verts, faces, normals)
 
     # ------------------------------------------------------------------ the mesh
