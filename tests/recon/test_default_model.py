@@ -20,9 +20,10 @@ from ddfho.examples import example, list_examples
 from ddfho.metrics import evaluate_points, sample_surface
 
 SHIPPED_EXAMPLES = ["bottle", "camera", "can", "knife"]
-#: Draft-quality mesh F@10mm of the shipped model (step 4,400 of the long run, 2026-12-21):
-#: bottle 0.64, camera 0.57, can 0.83, knife 0.46 (mean 0.62); the first default model (step
-#: 1,400) scored 0.22, 0.31, 0.63, 0.09 (mean 0.31) and fails both bounds. A stand-in that
+#: Draft-quality mesh F@10mm of the shipped model (step 4,400 of the long run, 2026-12-21),
+#: Poisson meshing: bottle 0.64, camera 0.51, can 0.88, knife 0.48 (mean 0.63; its depth fusion
+#: in the same figure run: 0.61, 0.60, 0.83, 0.46); the first default model (step 1,400, its fusion)
+#: scored 0.22, 0.31, 0.63, 0.09 (mean 0.31) and fails both bounds. A stand-in that
 #: puts a hand-sized blob in the hand's domain (tests/fixed_models.py) scores at most 0.17
 #: on one and 0.09 on average.
 CAN_F10_BOUND = 0.72
