@@ -16,8 +16,9 @@ within 1 cm of its surface, per kept ray that truly hits it (the halo around the
 the lower threshold), per quality level. The result is stored in the checkpoint's
 ``extra["calibration"]`` (:func:`store_calibration`); :func:`ddfho.checkpoint.load_model`
 hands it to the model and :class:`ddfho.recon.reconstruct.Reconstructor` uses it for its
-point cloud when no threshold is given (the coarse pass and the fused mesh keep 0.8: the
-criterion scores the points only). A level not calibrated uses the nearest calibrated one.
+point cloud and for its Poisson mesh (made from those same hits) when no threshold is
+given (the coarse pass and the depth fusion's mesh keep 0.8: the criterion scores the
+points only). A level not calibrated uses the nearest calibrated one.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Mesh hygiene shared by DDF-HO's fused meshes and the SDF baseline's marching cubes.
+"""Mesh hygiene shared by DDF-HO's meshes (Poisson, depth fusion) and the SDF baseline's
+marching cubes.
 
 On the signed field (negative inside, voxel grid), before the level set is taken:
 

@@ -92,9 +92,10 @@ class Reconstructor:
         quality: "draft", "normal" or "high" (see :data:`QUALITY`).
         chunk: rays (or points) per forward pass.
         threshold: visibility probability above which a ray counts as a hit; None: 0.8
-            for the coarse pass and the mesh, and for the point cloud the model's
-            calibrated one for ``quality`` (``model.visibility_thresholds``, from its
-            checkpoint; :mod:`ddfho.calibration`, which scores the points only), else 0.8.
+            for the coarse pass and the depth fusion's mesh, and for the point cloud and
+            the Poisson mesh the model's calibrated one for ``quality``
+            (``model.visibility_thresholds``, from its checkpoint; :mod:`ddfho.calibration`,
+            which scores the points only), else 0.8.
         outlier_radius, min_neighbours: points with fewer neighbours within the radius
             (normalised units) are dropped from the point cloud.
         meshing: "poisson" (Poisson reconstruction of the query views' oriented hits),
