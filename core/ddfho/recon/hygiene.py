@@ -153,13 +153,14 @@ def is_closed_manifold(faces: np.ndarray) -> bool:
     f = np.asarray(faces, dtype=np.int64)
     if len(f) == 0:
         return False
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    directed = np.unique(e, axis=0, return_counts=True)[1]
-    if directed.max() > 1:
-        return False
-    key = np.sort(e, axis=1)
-    _, counts = np.unique(key, axis=0, return_counts=True)
-    return bool(np.all(counts == 2))
+    n = int(f.max()) + 1
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    directed = np.sort(a * n + b)  # one int64 key per directed edge (1-D sorts are fast)
+    if np.any(directed[1:] == directed[:-1]):
+        return False  # an edge used twice in one direction
+    # each directed edge once and its reverse present: every edge has exactly two faces
+    return bool(np.array_equal(directed, np.sort(b * n + a)))
 
 
 def _signed_volume(v: np.ndarray, f: np.ndarray) -> float:
