@@ -15,8 +15,9 @@ depth map holds a surface well in front of it there: the inside of a bowl from b
 are left out of ``c``.
 
 The oriented elements are splatted (trilinearly) onto a voxel grid as a vector field
-``V``; the indicator ``chi`` of the solid solves ``Laplace(chi) = div(V)``
-(Kazhdan, Bolitho and Hoppe 2006), here by FFT on the grid (a Gaussian of
+``V``; the indicator ``chi`` of the solid (1 inside) falls across the outward
+elements, ``grad(chi) ~ -V``, so it solves ``Laplace(chi) = -div(V)`` (Kazhdan, Bolitho
+and Hoppe 2006), here by FFT on the grid (a Gaussian of
 ``smooth_sigma`` voxels smooths it).  The periodic solution differs from the
 indicator by a constant only, so a margin of a few voxels suffices.  Kazhdan et al. take
 the level set at the mean of ``chi`` over the hits; a part about as thin as the
@@ -108,7 +109,7 @@ def oriented_hits(grids: ViewGrids, vis, dist, threshold: float):
 
 def _occluded(grids: ViewGrids, hit: np.ndarray, height: np.ndarray, points: np.ndarray,
               tolerance: float = 2.5) -> np.ndarray:
-    """(H, V) bool: view ``k`` cannot see point ``h``, because every hit of its depth map
+    """(H, V) bool: view ``k`` cannot see hit ``p``, because every hit of its depth map
     around the point's footprint (3 x 3 rays) lies more than ``tolerance`` ray spacings
     in front of it (the outside of a bowl hides its inside from the views below).  A
     view that misses there or hits behind the point disagrees rather than is blocked,
@@ -148,7 +149,7 @@ def indicator_field(points: np.ndarray, area: np.ndarray, origin: np.ndarray, h:
                     smooth_sigma: float = POISSON_SMOOTH_SIGMA) -> np.ndarray:
     """(X, Y, Z) indicator ``chi`` (about 1 inside, 0 outside, up to a constant) of the
     oriented elements (``points`` (H, 3), ``area`` (H, 3) area vectors) on the grid
-    ``origin + h * (i, j, k)``: ``Laplace(chi) = div(V)`` solved by FFT."""
+    ``origin + h * (i, j, k)``: ``Laplace(chi) = -div(V)`` solved by FFT."""
     dims = tuple(int(d) for d in dims)
     field = _splat(points, area, origin, h, dims) / h**3  # area per volume: the indicator's gradient
     k = [np.fft.fftfreq(d) * 2 * np.pi for d in dims[:2]] + [np.fft.rfftfreq(dims[2]) * 2 * np.pi]
