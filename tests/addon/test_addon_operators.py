@@ -115,7 +115,9 @@ def test_reconstruct_inserts_the_object_where_the_hand_is(posed_scene):
     centre, radius = domain_centre_world(hand, np.array(scene.camera.matrix_world))
     # the fixed-shape model fills (part of) the hand's domain ball: the result is there
     assert np.linalg.norm(verts - centre, axis=1).max() < 1.05 * radius
-    assert np.linalg.norm(verts.mean(0) - centre) < 0.075 * radius  # centred, up to 2.5 draft voxels (the fused field is smoothed at 1.5)
+    # centred: its bounding box's middle within a tenth of the ball (the posed hand cuts into
+    # one side of the blob; and the vertex mean is not the centre of a mesh decimated where flat)
+    assert np.linalg.norm(0.5 * (verts.min(0) + verts.max(0)) - centre) < 0.1 * radius
     from mathutils import Vector
 
     seen = [world_to_camera_view(scene, scene.camera, Vector(p)) for p in verts[::50]]

@@ -65,7 +65,8 @@ def test_batch_writes_results_and_reports_the_bad_item(batch_dir, tmp_path):
         assert len(mesh.vertices) > 100
         # camera frame (OpenCV, metres): the fixed model's blob lies in the hand's domain ball
         assert np.linalg.norm(mesh.vertices - centre, axis=1).max() < 1.05 * radius
-        assert np.linalg.norm(mesh.vertices.mean(0) - centre) < 0.075 * radius  # centred, up to 2.5 draft voxels (the fused field is smoothed at 1.5)
+        box_middle = 0.5 * (mesh.vertices.min(0) + mesh.vertices.max(0))  # (a decimated mesh's vertex mean is not)
+        assert np.linalg.norm(box_middle - centre) < 0.075 * radius  # centred, up to 2.5 draft voxels
     ok = [e for e in report["items"] if e["status"] == "ok"]
     # one worker served every item and loaded the model once
     assert len({e["worker_pid"] for e in ok}) == 1 and [e["model_loaded"] for e in ok] == [True, False]

@@ -69,7 +69,8 @@ def test_request_gives_a_mesh_with_streamed_progress(make_request, domain_ball):
     assert np.linalg.norm(v - centre, axis=1).max() < 1.05 * radius
     # every view of the fixed model sees the same hit depth: the blob is centred on the ball,
     # up to the meshing grid (draft: 64 voxels across the ball, about 2 voxels allowed)
-    assert np.linalg.norm(v.mean(0) - centre) < 0.075 * radius  # up to 2.5 draft voxels (smoothing 1.5)
+    # (its bounding box's middle: a mesh decimated where flat has no centred vertex mean)
+    assert np.linalg.norm(0.5 * (v.min(0) + v.max(0)) - centre) < 0.075 * radius  # up to 2.5 draft voxels
 
 
 def test_cancel_at_a_progress_point(make_request):
