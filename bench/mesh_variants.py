@@ -42,6 +42,7 @@ def _cache(args) -> int:
     import torch
 
     from ddfho.checkpoint import load_model
+    from ddfho.data import batch as keys
     from ddfho.data.factory import build_dataset, scoring_config
     from ddfho.default_model import resolve_checkpoint
     from ddfho.recon.hygiene import hand_mesh_normalised
@@ -54,6 +55,15 @@ def _cache(args) -> int:
     recon = Reconstructor(model, cfg, quality=args.quality)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    stat = Path(ck).stat()
+    meta = {"checkpoint": str(ck), "checkpoint_bytes": stat.st_size, "checkpoint_mtime_ns": stat.st_mtime_ns,
+            "data": args.data, "split": args.split, "quality": args.quality, "mesh_threshold": recon.threshold,
+            "points_threshold": recon.points_threshold, "max_faces": recon.max_faces, "resolution": recon.resolution}
+    old = json.loads((out / "meta.json").read_text()) if (out / "meta.json").is_file() else None
+    if old is not None and old != meta:  # the cached answers are another model's (or split's, or quality's)
+        sys.exit(f"{out} caches answers of another run ({old['checkpoint']}, {old['split']}, {old['quality']}); "
+                 "use a new --out")
+    (out / "meta.json").write_text(json.dumps(meta, indent=1))
     n = min(args.limit, len(dataset))
     for i in range(n):
         path = out / f"{i:04d}.npz"
@@ -67,14 +77,10 @@ def _cache(args) -> int:
         np.savez(tmp, views=recon.views, size=recon.grid, centre=grids.centre, half=grids.half,
                  radius=grids.radius, vis=vis.astype(np.float32), dist=dist.astype(np.float32),
                  hand_v=hv, hand_f=hf, gt_v=gt_v, gt_f=gt_f, cam_to_hand=cam_to_hand,
-                 norm_to_cam=item["norm_to_cam"].double().numpy() if "norm_to_cam" in item else np.eye(4),
+                 norm_to_cam=item[keys.NORM_TO_CAM].double().numpy(),
                  category=dataset.category_name(i))
         tmp.replace(path)
         print(f"cached {i + 1}/{n}", flush=True)
-    meta = {"checkpoint": str(ck), "data": args.data, "split": args.split, "quality": args.quality,
-            "mesh_threshold": recon.threshold, "points_threshold": recon.points_threshold,
-            "max_faces": recon.max_faces, "resolution": recon.resolution}
-    (out / "meta.json").write_text(json.dumps(meta, indent=1))
     return 0
 
 
