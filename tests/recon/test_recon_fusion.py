@@ -1,5 +1,7 @@
 """Depth-fusion meshing (ddfho.recon.fusion) on exact DDFs of analytic shapes, the
-shared mesh hygiene (ddfho.recon.hygiene), and degenerate inputs."""
+shared mesh hygiene (ddfho.recon.hygiene), and degenerate inputs; the tests of what every
+DDF meshing promises (the hand cut-back, the face budget, clear errors) run on both the
+fusion and the Poisson meshing (ddfho.recon.poisson)."""
 
 import numpy as np
 import pytest
@@ -11,6 +13,10 @@ from ddfho.errors import DdfhoError
 from ddfho.metrics import sample_surface
 from ddfho.recon.fusion import MIN_HITS, mesh_from_views, view_grids
 from ddfho.recon.hygiene import is_closed_manifold, penetration_volume
+from ddfho.recon.poisson import mesh_by_poisson
+
+#: Every DDF meshing: (grids, vis, dist, **options) -> SurfaceMesh.
+MESHINGS = {"fusion": mesh_from_views, "poisson": mesh_by_poisson}
 
 
 def _bowl(radius=0.35, wall=0.06, rim=0.05):
@@ -131,40 +137,45 @@ def test_a_part_only_some_views_see_is_kept_from_the_points():
     assert np.percentile(d_below, 95) < h
 
 
-def test_the_object_is_cut_back_where_it_enters_the_hand():
+@pytest.mark.parametrize("meshing", list(MESHINGS))
+def test_the_object_is_cut_back_where_it_enters_the_hand(meshing):
+    mesh_fn = MESHINGS[meshing]
     gt = SHAPES["box"]()
     hand = trimesh.creation.icosphere(4, radius=0.15)
     hand.apply_translation([0.3, 0.0, 0.0])  # a "finger" sunk 15 cm into the box's side
     grids, vis, dist = exact_ddf(gt)
-    before = mesh_from_views(grids, vis, dist, resolution=64, threshold=0.5)
-    after = mesh_from_views(grids, vis, dist, resolution=64, threshold=0.5, hand=(hand.vertices, hand.faces))
+    before = mesh_fn(grids, vis, dist, resolution=64, threshold=0.5)
+    after = mesh_fn(grids, vis, dist, resolution=64, threshold=0.5, hand=(hand.vertices, hand.faces))
     h = _voxel(grids, vis, dist, 64)
     vol_before = penetration_volume(before.vertices, before.faces, hand.vertices, hand.faces, step=h / 2)
     vol_after = penetration_volume(after.vertices, after.faces, hand.vertices, hand.faces, step=h / 2)
     assert vol_before > 0.5 * 0.5 * hand.volume  # about half the ball was inside the box
     assert vol_after < 0.05 * vol_before
     assert trimesh.Trimesh(after.vertices, after.faces, process=False).is_watertight
+    assert is_closed_manifold(after.faces)
     # no vertex deeper than a voxel inside the hand
     d = np.linalg.norm(after.vertices - [0.3, 0.0, 0.0], axis=1)
     assert d.min() > 0.15 - h
 
 
-def test_the_face_budget_is_kept_and_the_mesh_stays_closed():
+@pytest.mark.parametrize("meshing", list(MESHINGS))
+def test_the_face_budget_is_kept_and_the_mesh_stays_closed(meshing):
     gt = SHAPES["sphere"]()
     grids, vis, dist = exact_ddf(gt)
-    m = mesh_from_views(grids, vis, dist, resolution=96, threshold=0.5, max_faces=3000)
+    m = MESHINGS[meshing](grids, vis, dist, resolution=96, threshold=0.5, max_faces=3000)
     assert len(m.faces) <= 3000 and is_closed_manifold(m.faces)
     assert np.abs(np.linalg.norm(m.vertices, axis=1) - 0.4).max() < 0.02
 
 
+@pytest.mark.parametrize("meshing", list(MESHINGS))
 @pytest.mark.parametrize("n_hits", [0, 5, MIN_HITS - 1])
-def test_no_or_a_handful_of_hits_is_a_clear_error(n_hits):
+def test_no_or_a_handful_of_hits_is_a_clear_error(n_hits, meshing):
     grids = view_grids(12, 44)
     vis = np.zeros(len(grids.origins))
     dist = np.full(len(grids.origins), 0.5)
     vis[np.random.default_rng(0).choice(len(vis), n_hits, replace=False)] = 0.99
     with pytest.raises(DdfhoError, match=rf"found no object surface: {n_hits} of \d+ rays hit"):
-        mesh_from_views(grids, vis, dist, threshold=0.5)
+        MESHINGS[meshing](grids, vis, dist, threshold=0.5)
 
 
 def test_scattered_stray_hits_give_an_error_or_a_closed_mesh_never_a_crash():
@@ -181,10 +192,11 @@ def test_scattered_stray_hits_give_an_error_or_a_closed_mesh_never_a_crash():
         assert is_closed_manifold(m.faces)
 
 
-def test_mismatched_answers_are_refused():
+@pytest.mark.parametrize("meshing", list(MESHINGS))
+def test_mismatched_answers_are_refused(meshing):
     grids = view_grids(4, 10)
     with pytest.raises(DdfhoError, match="one visibility and one distance per query ray"):
-        mesh_from_views(grids, np.ones(3), np.ones(3))
+        MESHINGS[meshing](grids, np.ones(3), np.ones(3))
 
 
 def test_the_sdf_baseline_keeps_marching_cubes_with_the_same_hygiene():

@@ -1,6 +1,8 @@
 """Poisson meshing of the query views' oriented hits (ddfho.recon.poisson), the default
-DDF-HO meshing: exact DDFs of analytic shapes, a part only some views see, the hand
-cut-back, the face budget, and degenerate inputs."""
+DDF-HO meshing: exact DDFs of analytic shapes, a part only some views see, stray hits,
+and a surface no decimation keeps manifold.  The hand cut-back, the face budget and the
+clear errors of no hits or mismatched answers are tested for every meshing in
+tests/recon/test_recon_fusion.py."""
 
 import numpy as np
 import pytest
@@ -9,8 +11,8 @@ import trimesh
 from ddfho.ddf.casting import RayCaster
 from ddfho.errors import DdfhoError
 from ddfho.metrics import sample_surface
-from ddfho.recon.fusion import MIN_HITS, view_grids
-from ddfho.recon.hygiene import is_closed_manifold, penetration_volume
+from ddfho.recon.fusion import view_grids
+from ddfho.recon.hygiene import is_closed_manifold
 from ddfho.recon.poisson import mesh_by_poisson, oriented_hits
 from tests.recon.test_recon_fusion import SHAPES, _bowl, _voxel, exact_ddf
 
@@ -85,39 +87,6 @@ def test_a_stray_hit_far_away_is_dropped():
     assert np.linalg.norm(m.vertices, axis=1).max() < 0.45
 
 
-def test_the_object_is_cut_back_where_it_enters_the_hand():
-    gt = SHAPES["box"]()
-    hand = trimesh.creation.icosphere(4, radius=0.15)
-    hand.apply_translation([0.3, 0.0, 0.0])
-    grids, vis, dist = exact_ddf(gt)
-    h = _voxel(grids, vis, dist, 64)
-    before = mesh_by_poisson(grids, vis, dist, resolution=64, threshold=0.5)
-    after = mesh_by_poisson(grids, vis, dist, resolution=64, threshold=0.5, hand=(hand.vertices, hand.faces))
-    vol_before = penetration_volume(before.vertices, before.faces, hand.vertices, hand.faces, step=h / 2)
-    vol_after = penetration_volume(after.vertices, after.faces, hand.vertices, hand.faces, step=h / 2)
-    assert vol_before > 0.5 * 0.5 * hand.volume
-    assert vol_after < 0.05 * vol_before
-    assert is_closed_manifold(after.faces)
-    assert np.linalg.norm(after.vertices - [0.3, 0.0, 0.0], axis=1).min() > 0.15 - h
-
-
-def test_the_face_budget_is_kept_and_the_mesh_stays_closed():
-    grids, vis, dist = exact_ddf(SHAPES["sphere"]())
-    m = mesh_by_poisson(grids, vis, dist, resolution=96, threshold=0.5, max_faces=3000)
-    assert len(m.faces) <= 3000 and is_closed_manifold(m.faces)
-    assert np.abs(np.linalg.norm(m.vertices, axis=1) - 0.4).max() < 0.02
-
-
-@pytest.mark.parametrize("n_hits", [0, 5, MIN_HITS - 1])
-def test_no_or_a_handful_of_hits_is_a_clear_error(n_hits):
-    grids = view_grids(12, 44)
-    vis = np.zeros(len(grids.origins))
-    dist = np.full(len(grids.origins), 0.5)
-    vis[np.random.default_rng(0).choice(len(vis), n_hits, replace=False)] = 0.99
-    with pytest.raises(DdfhoError, match=r"found no object surface: \d+ of \d+ rays hit"):
-        mesh_by_poisson(grids, vis, dist, threshold=0.5)
-
-
 def test_scattered_stray_hits_give_an_error_or_a_closed_mesh_never_a_crash():
     grids = view_grids(12, 44)
     rng = np.random.default_rng(1)
@@ -131,12 +100,6 @@ def test_scattered_stray_hits_give_an_error_or_a_closed_mesh_never_a_crash():
             assert "object" in str(exc)
         else:
             assert is_closed_manifold(m.faces)
-
-
-def test_mismatched_answers_are_refused():
-    grids = view_grids(4, 10)
-    with pytest.raises(DdfhoError, match="one visibility and one distance per query ray"):
-        mesh_by_poisson(grids, np.ones(3), np.ones(3))
 
 
 def test_a_porous_surface_that_no_decimation_keeps_manifold_still_meets_the_face_budget():

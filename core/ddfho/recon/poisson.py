@@ -216,12 +216,14 @@ def mesh_by_poisson(grids: ViewGrids, vis, dist, resolution: int = 96, threshold
         raise DdfhoError(f"meshing needs one visibility and one distance per query ray ({len(grids.origins)}), "
                          f"got {len(vis)} and {np.size(dist)}")
     points, area, _ = oriented_hits(grids, vis, dist, threshold)
+    n_hit = len(points)
     if outlier_radius is not None:
         keep = not_isolated(points, outlier_radius, min_neighbours)
         points, area = points[keep], area[keep]
     if len(points) < MIN_HITS:
-        raise DdfhoError(f"the model found no object surface: {len(points)} of {len(vis)} rays hit (need at least "
-                         f"{MIN_HITS}); check the hand pose and the camera K, or use another checkpoint")
+        isolated = f", {n_hit - len(points)} of them isolated" if n_hit > len(points) else ""
+        raise DdfhoError(f"the model found no object surface: {n_hit} of {len(vis)} rays hit{isolated} (need at "
+                         f"least {MIN_HITS}); check the hand pose and the camera K, or use another checkpoint")
     lo, hi = points.min(axis=0), points.max(axis=0)
     extent = float((hi - lo).max())
     if not extent > 0:
