@@ -19,6 +19,11 @@ larger ``--steps`` resumes both trainings.
 When ``runs/`` was lost but ``data/`` is re-rendered (bit-identical), the DDF-HO run
 starts again from the shipped model's weights (``ddfho train --init``) if that model
 was exported by this recipe from the same data command; RUNS/recipe.json says so.
+
+With ``--rendered-so-far`` the recipe trains while the dataset is still being rendered
+(``ddfho synth --out DATA ...`` run beside it by hand): the data stage freezes a view
+``DATA-v`` of the samples finished so far (:mod:`ddfho.synth.view`) instead of rendering,
+and every later stage works on the view.  Rerun it to take in what was rendered since.
 """
 
 from __future__ import annotations
@@ -174,8 +179,11 @@ def main(argv=None) -> int:
     p.add_argument("--noise-limit", type=int, default=100, help="test samples of each pose-noise evaluation")
     p.add_argument("--ablation-limit", type=int, default=200, help="test samples of each ablation's evaluation")
     p.add_argument("--only", nargs="+", choices=STAGES, help="run only these stages")
+    p.add_argument("--rendered-so-far", action="store_true",
+                   help="work on a frozen view DATA-v of the samples rendered so far (the render runs beside)")
     args = p.parse_args(argv)
     data, runs = ROOT / args.data, ROOT / args.runs
+    data_arg = args.data  # the folder the trainings read, as the exported model records it
     runs.mkdir(parents=True, exist_ok=True)
     record = runs / "recipe.json"
     log: dict = {}  # this run's entries, merged into the record at the end (another stage may run beside it)
@@ -185,7 +193,17 @@ def main(argv=None) -> int:
     methods = {"ddf": [], "sdf": ["model.kind=sdf"]}
     ddf, sdf = runs / "long-ddf", runs / "long-sdf"
     try:
-        if "data" in stages:
+        if args.rendered_so_far:
+            view, data_arg = data.with_name(data.name + "-v"), args.data.rstrip("/") + "-v"
+            if "data" in stages or not view.is_dir():
+                from ddfho.synth.view import freeze_view
+
+                counts = freeze_view(data, view)
+                print(f"[data] froze {view}: " + ", ".join(f"{n} {s}" for s, n in counts.items()), flush=True)
+                log.setdefault("view", []).append({"view": str(view.relative_to(ROOT)), "counts": counts,
+                                                   "at": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())})
+            data = view
+        elif "data" in stages:
             _run([*DDFHO, "synth", "--out", str(data), "--num", str(args.num), "--seed", "0", "--workers", "2",
                   "--quiet"], log, "data")
         if "rays" in stages:  # the near-miss and test-like kinds configs/cpu.yaml trains on
@@ -274,7 +292,7 @@ def main(argv=None) -> int:
                 seen = samples_seen(read_checkpoint(chosen))  # counts the warm start's samples too
                 rendered = {s: len(read_split(data, s)) for s in ("train", "val", "test")}
                 _run([*DDFHO, "model", "export", "--checkpoint", str(chosen), "-o", str(SHIPPED),
-                      "--info", f"command=ddfho train --config configs/cpu.yaml --data {args.data} --out runs/long-ddf "
+                      "--info", f"command=ddfho train --config configs/cpu.yaml --data {data_arg} --out runs/long-ddf "
                                 f"--max-steps {args.steps}",
                       "--info", f"data={data_command}",
                       "--info", f"samples_seen={seen}",

@@ -143,7 +143,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
         hand = load_hand(args.mano)
     result = train(cfg, Path(args.data), Path(args.out), resume=args.resume, device=args.device,
                    progress=not args.quiet, data_kind=args.data_kind, hand=hand, init=args.init)
-    print(f"ddfho train: {result['steps']} steps in {result['seconds']:.1f} s; checkpoint {result['checkpoint']}")
+    print(f"ddfho train: {result['steps']} steps in {result['seconds']:.1f} s; checkpoint {result['checkpoint']}"
+          + (f"; stopped by {result['stopped_by']}: continue with the same command and --resume"
+             if result.get("stopped_by") else ""))
+    if result.get("stopped_by"):  # the run is not finished: a script must not go on as if it were
+        import signal
+
+        return 128 + signal.Signals[result["stopped_by"]].value
     return 0
 
 

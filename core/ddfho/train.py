@@ -15,6 +15,8 @@
   (:class:`ddfho.model.ema.WeightAverage`) rides along: saved in every checkpoint,
   validated beside the raw weights (rows ``val_ema``); ``best.pt`` holds whichever
   weights scored the lowest validation loss (``extra.weights``: "raw" or "ema").
+* SIGTERM or Ctrl-C (one process) stops the run after the step in progress: it writes
+  ``last.pt`` at that step and returns, so ``--resume`` loses nothing.
 * Multi-process with ``torchrun`` (DDP; gloo on CPU, nccl on GPU); mixed precision
   on GPU when ``train.amp``.
 """
@@ -25,6 +27,8 @@ import csv
 import logging
 import math
 import os
+import signal
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -362,10 +366,29 @@ class Trainer:
         return {k: v / count for k, v in sums.items()}
 
     def run(self) -> dict:
+        previous = self._catch_stop_signals()
         try:
             return self._run()
         finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
             self.release()
+
+    def _catch_stop_signals(self) -> dict:
+        """SIGTERM/SIGINT ask the loop to stop after the current step (one-process runs
+        only: the ranks of a distributed run could stop at different steps and hang)."""
+        self.stop_signal = None
+        if self.dist.world != 1 or threading.current_thread() is not threading.main_thread():
+            return {}
+
+        def ask_to_stop(signum, _frame):
+            if self.stop_signal is not None:  # a second signal: stop now
+                raise KeyboardInterrupt
+            self.stop_signal = signal.Signals(signum).name
+            log.warning("%s: stopping after this step and writing last.pt (send it again to stop at once)",
+                        self.stop_signal)
+
+        return {sig: signal.signal(sig, ask_to_stop) for sig in (signal.SIGTERM, signal.SIGINT)}
 
     def _run(self) -> dict:
         cfg = self.cfg
@@ -435,8 +458,10 @@ class Trainer:
                             self._save("best.pt", weights)
                 if self.step % cfg.train.checkpoint_every == 0:
                     self._save("last.pt")
-                if self.step >= self.total_steps:
+                if self.step >= self.total_steps or self.stop_signal is not None:
                     break
+            if self.stop_signal is not None:
+                break
             if self.step >= self.epoch_start + self.steps_per_epoch:
                 self.epoch, self.epoch_start = self.epoch + 1, self.epoch_start + self.steps_per_epoch
         self._save("last.pt")
@@ -445,7 +470,8 @@ class Trainer:
         if self.dist.main:
             plot_curves(self.out / "metrics.csv", self.out / "curves.png")
         return {"steps": self.step, "epochs": self.epoch, "best_val_loss": self.best,
-                "seconds": time.perf_counter() - start, "checkpoint": str(self.ckpt_dir / "last.pt")}
+                "seconds": time.perf_counter() - start, "checkpoint": str(self.ckpt_dir / "last.pt"),
+                "stopped_by": self.stop_signal}
 
 
 def training_time(csv_path: Path, until_step: int | None = None) -> tuple[float, int]:

@@ -333,3 +333,33 @@ def test_a_model_trained_on_added_ray_kinds_scores_a_fresh_render(train_data, tm
     assert record["visibility_threshold"]["draft"] > 0
     with pytest.raises(DdfhoError, match="ddfho rays"):
         train(cfg, train_data, tmp_path / "run", progress=False)
+
+
+def test_sigterm_stops_after_the_step_in_progress_and_the_resume_loses_nothing(train_data, test_cfg, tmp_path,
+                                                                              monkeypatch):
+    import signal
+
+    import ddfho.train as train_module
+
+    full = train(test_cfg, train_data, tmp_path / "full", progress=False)
+    cfg = Config.from_dict(test_cfg.to_dict())
+    cfg.train.checkpoint_every = 100  # no checkpoint would fall at the stop
+    real_loss, calls = train_module.compute_loss, []
+
+    def loss_then_sigterm(model, *a, **k):
+        calls.append(model.training)  # validation calls it too
+        if calls.count(True) == 2 and model.training:  # as `kill PID` would, in the middle of step 2
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real_loss(model, *a, **k)
+
+    monkeypatch.setattr(train_module, "compute_loss", loss_then_sigterm)
+    stopped = train(cfg, train_data, tmp_path / "run", progress=False)
+    monkeypatch.setattr(train_module, "compute_loss", real_loss)
+    assert stopped["stopped_by"] == "SIGTERM" and stopped["steps"] == 2
+    assert read_checkpoint(tmp_path / "run/checkpoints/last.pt")["step"] == 2
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is gone with the run
+    resumed = train(cfg, train_data, tmp_path / "run", resume=True, progress=False)
+    assert resumed["steps"] == full["steps"] == 4 and resumed["stopped_by"] is None
+    a, b = _weights(tmp_path / "full/checkpoints/last.pt"), _weights(tmp_path / "run/checkpoints/last.pt")
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
