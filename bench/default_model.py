@@ -80,14 +80,17 @@ def _run_together(jobs: list[tuple[list[str], str]], log: dict) -> None:
         text = " ".join(shlex.quote(c) for c in cmd)
         print(f"\n[{stage}] {text}", flush=True)
         started.append((subprocess.Popen(cmd, cwd=ROOT, env=env), text, stage, time.monotonic()))
-    failed = []
+    failed, stopped = [], []
     for proc, text, stage, t0 in started:
-        if proc.wait() != 0:
+        if proc.wait() in (128 + 2, 128 + 15):  # ddfho train stopped by SIGINT / SIGTERM, last.pt written
+            stopped.append(stage)
+        elif proc.returncode != 0:
             failed.append(stage)
         log.setdefault(stage, []).append({"command": text, "seconds": round(time.monotonic() - t0, 1),
                                           "threads": env.get("OMP_NUM_THREADS", "all"), "exit": proc.returncode})
-    if failed:
-        raise SystemExit(f"stage {', '.join(failed)} failed")
+    if failed or stopped:
+        raise SystemExit("; ".join([f"stage {', '.join(failed)} failed"] * bool(failed)
+                                   + [f"stage {', '.join(stopped)} stopped: rerun to resume"] * bool(stopped)))
 
 
 def _steps_done(run: Path) -> int:
