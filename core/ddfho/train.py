@@ -175,6 +175,7 @@ class Trainer:
                  init: str | Path | None = None):
         self.cfg = cfg
         self.init = init
+        self.stop_signal, self.stop_handled = None, False  # set by run(): _catch_stop_signals
         self.out = Path(out_dir)
         self.device = pick_device(device)
         self.dist = _setup_distributed(self.device)
@@ -341,7 +342,8 @@ class Trainer:
 
         return DataLoader(dataset, batch_size=self.cfg.train.batch_size,
                           sampler=sampler, num_workers=self.cfg.train.num_workers, collate_fn=collate,
-                          persistent_workers=False, pin_memory=self.device.type == "cuda")
+                          persistent_workers=False, pin_memory=self.device.type == "cuda",
+                          worker_init_fn=_leave_stop_signals_to_the_trainer if self.stop_handled else None)
 
     @torch.no_grad()
     def validate(self) -> dict | None:
@@ -377,9 +379,10 @@ class Trainer:
     def _catch_stop_signals(self) -> dict:
         """SIGTERM/SIGINT ask the loop to stop after the current step (one-process runs
         only: the ranks of a distributed run could stop at different steps and hang)."""
-        self.stop_signal = None
+        self.stop_signal, self.stop_handled = None, False
         if self.dist.world != 1 or threading.current_thread() is not threading.main_thread():
             return {}
+        self.stop_handled = True
 
         def ask_to_stop(signum, _frame):
             if self.stop_signal is not None:  # a second signal: stop now
@@ -472,6 +475,14 @@ class Trainer:
         return {"steps": self.step, "epochs": self.epoch, "best_val_loss": self.best,
                 "seconds": time.perf_counter() - start, "checkpoint": str(self.ckpt_dir / "last.pt"),
                 "stopped_by": self.stop_signal}
+
+
+def _leave_stop_signals_to_the_trainer(_worker_id: int) -> None:
+    """DataLoader workers ignore SIGTERM/SIGINT: a signal sent to the whole process group
+    (Ctrl-C, ``pkill -f``, a service manager) must not kill them under the trainer, which
+    stops after its step and ends them itself (they also exit when it dies)."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def training_time(csv_path: Path, until_step: int | None = None) -> tuple[float, int]:

@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -363,3 +364,45 @@ def test_sigterm_stops_after_the_step_in_progress_and_the_resume_loses_nothing(t
     a, b = _weights(tmp_path / "full/checkpoints/last.pt"), _weights(tmp_path / "run/checkpoints/last.pt")
     for k in a:
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+
+
+def _dead(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] in "ZX"
+    except FileNotFoundError:
+        return True
+
+
+def test_a_sigterm_to_the_data_workers_too_still_stops_cleanly(train_data, test_cfg, tmp_path, monkeypatch):
+    """As `pkill -f "ddfho train"` or a service manager does: every process of the run gets it."""
+    import signal
+
+    import ddfho.train as train_module
+
+    cfg = Config.from_dict(test_cfg.to_dict())
+    cfg.train.num_workers, cfg.train.checkpoint_every, cfg.train.batch_size = 1, 100, 1  # the worker mid-epoch
+    real_loss, steps, survived = train_module.compute_loss, [], []
+
+    def children():
+        pid = os.getpid()
+        return [int(c) for t in os.listdir(f"/proc/{pid}/task")
+                for c in Path(f"/proc/{pid}/task/{t}/children").read_text().split()]
+
+    def loss_then_sigterm_all(model, *a, **k):
+        if model.training:
+            steps.append(1)
+            if len(steps) == 2:
+                workers = children()
+                assert workers, "the loader should run a worker process"
+                for pid in workers:
+                    os.kill(pid, signal.SIGTERM)
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.3)  # a killed worker is a zombie within milliseconds
+                survived.extend(not _dead(pid) for pid in workers)
+        return real_loss(model, *a, **k)
+
+    monkeypatch.setattr(train_module, "compute_loss", loss_then_sigterm_all)
+    stopped = train(cfg, train_data, tmp_path / "run", progress=False)
+    assert survived == [True]  # the worker left the signal to the trainer, which ended it itself
+    assert stopped["stopped_by"] == "SIGTERM" and stopped["steps"] == 2
+    assert read_checkpoint(tmp_path / "run/checkpoints/last.pt")["step"] == 2
