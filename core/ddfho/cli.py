@@ -72,7 +72,7 @@ def _cmd_hand_train_keypoints(args: argparse.Namespace) -> int:
 
     if args.steps > 0:
         last = train(args.data, args.out, steps=args.steps, batch=args.batch, lr=args.lr, threads=args.threads,
-                     init=None if args.no_init else "default", val_every=args.val_every, progress=not args.quiet,
+                     init=args.init or (None if args.no_init else "default"), val_every=args.val_every, progress=not args.quiet,
                      minutes=args.minutes)
         print(f"trained keypoint net: {last}")
     if args.export:
@@ -436,6 +436,8 @@ def build_parser() -> argparse.ArgumentParser:
     tk.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     tk.add_argument("--val-every", type=int, default=1000, help="validate on the 'val' samples every N steps")
     tk.add_argument("--no-init", action="store_true", help="random trunk instead of the shipped DDF model's encoder")
+    tk.add_argument("--init", metavar="PT", help="go on from these keypoint weights (e.g. "
+                    "core/ddfho/models/hand_keypoints.pt) instead of the DDF model's encoder; a fresh schedule")
     tk.add_argument("--export", metavar="PT", help="then write the best weights (float16) here, e.g. "
                                                     "core/ddfho/models/hand_keypoints.pt")
     tk.add_argument("--data-command", help="the command that rendered --data (kept in the weights' record)")

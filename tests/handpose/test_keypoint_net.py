@@ -167,6 +167,31 @@ def test_training_resumes_and_exports(tmp_path):
     load_net(out)
 
 
+def test_training_goes_on_from_keypoint_weights_and_counts_their_samples(tmp_path):
+    from ddfho.handpose.keypoint_net import load_net, read_weights
+    from ddfho.handpose.keypoint_train import export_weights, train
+
+    data = _tiny_dataset(tmp_path / "data")
+    train(data, tmp_path / "a", steps=2, batch=4, threads=1, init=None, val_every=100, progress=False)
+    first = export_weights(tmp_path / "a", tmp_path / "a.pt")
+    before = read_weights(first)["record"]
+    train(data, tmp_path / "b", steps=2, batch=4, threads=1, init=first, val_every=100, progress=False)
+    rows = [json.loads(line) for line in (tmp_path / "b" / "log.jsonl").read_text().splitlines()]
+    assert rows[0]["step"] == 0 and "val_2d_px" in rows[0]  # the starting weights are validated first
+    start = torch.load(tmp_path / "b" / "last.pt", weights_only=True)["state"]["init"]
+    assert start == {"weights": str(first), "samples_seen": before["samples_seen"], "steps": before["steps"],
+                     "wall_s": before["wall_s"]}
+    out = export_weights(tmp_path / "b", tmp_path / "b.pt")
+    best = torch.load(tmp_path / "b" / "best.pt", weights_only=True)["state"]
+    record = read_weights(out)["record"]
+    assert record["init"] == str(first)
+    assert record["samples_seen"] == best["samples_seen"] + before["samples_seen"]  # the lineage, not this run alone
+    assert record["steps"] == best["step"] + before["steps"]
+    load_net(out)
+    with pytest.raises(DdfhoError, match="hand keypoint weights not found"):
+        train(data, tmp_path / "c", steps=1, batch=4, threads=1, init=tmp_path / "missing.pt", progress=False)
+
+
 def test_refiner_runs_on_mediapipes_hand_and_says_what_it_kept(detectors, monkeypatch):
     """With NET_REFINES on, the net is run around MediaPipe's hand; its keypoints replace
     MediaPipe's only where the two agree, and the notes say which were kept."""

@@ -272,9 +272,12 @@ def train(data, run, *args, threads: int = 2, **kwargs) -> Path:
 
 
 def _train(data, run, steps: int = 20000, batch: int = 32, lr: float = 1e-3,
-           init: str | None = "default", checkpoint_every: int = 200, val_every: int = 1000, seed: int = 0,
+           init: str | Path | None = "default", checkpoint_every: int = 200, val_every: int = 1000, seed: int = 0,
            log_every: int = 50, progress: bool = True, minutes: float | None = None) -> Path:
     """Train (or resume) the keypoint net on the "train" samples of ``data``; returns RUN/last.pt.
+
+    init: "default" (the trunk from the shipped DDF model's encoder), None (random), or a
+    keypoint weights file to go on from (its samples seen are counted in the export).
 
     The learning rate warms up over 50 steps, then follows a cosine to 5 % over the run,
     whose progress is ``step / steps`` or, with ``minutes``, the larger of that and the
@@ -304,10 +307,29 @@ def _train(data, run, steps: int = 20000, batch: int = 32, lr: float = 1e-3,
 
         print(f"initialised {init_from_ddf(net, Path(DEFAULT_CHECKPOINT))} trunk tensors from {DEFAULT_CHECKPOINT}",
               flush=True)
+    elif init is not None:  # keypoint weights (e.g. the shipped ones): go on from them, the schedule afresh
+        from ddfho.handpose.keypoint_net import load_net, read_weights
+
+        net.load_state_dict(load_net(init).state_dict())
+        before = read_weights(init).get("record") or {}
+        state["init"] = {"weights": str(init), "samples_seen": int(before.get("samples_seen", 0)),
+                         "steps": int(before.get("steps", 0)), "wall_s": float(before.get("wall_s", 0.0))}
+        print(f"initialised from the keypoint weights {init} ({state['init']['samples_seen']:,} samples seen)",
+              flush=True)
     known: dict = {}
     cache = SampleCache(data)
     set_train(net)
     log = (run / "log.jsonl").open("a")
+    if state["step"] == 0 and state.get("init"):
+        # the weights started from are the best so far: the export never ships worse ones
+        val0 = finished_samples(data, "val", known)[:VAL_SAMPLES]
+        if val0:
+            row = {"step": 0, **validate(net, cache, val0)}
+            log.write(json.dumps(row) + "\n")
+            print(json.dumps(row), flush=True)
+            state["best_val_2d_px"], state["best"] = row["val_2d_px"], row
+            _save(run / "best.pt", {"format": RUN_FORMAT, "model": net.state_dict(), "state": dict(state),
+                                    "train_samples": 0})
     t_run = time.time()
     wall0 = state["wall_s"]
     agg: dict[str, float] = {}
@@ -377,9 +399,11 @@ def export_weights(run, output, data_command: str = "") -> Path:
                          "`ddfho hand train-keypoints` first")
     ck = torch.load(src, map_location="cpu", weights_only=True)
     st = ck["state"]
-    record = {"data_command": data_command, "checkpoint": src.name, "steps": int(st["step"]),
-              "samples_seen": int(st["samples_seen"]), "train_samples": int(ck.get("train_samples", st.get("train_samples", 0))),
-              "wall_s": round(float(st["wall_s"]), 1), "validation": st.get("best", {})}
+    before = st.get("init") or {}  # a warm start's lineage: its samples and steps count too
+    record = {"data_command": data_command, "checkpoint": src.name, "steps": int(st["step"]) + before.get("steps", 0),
+              "samples_seen": int(st["samples_seen"]) + before.get("samples_seen", 0), "train_samples": int(ck.get("train_samples", st.get("train_samples", 0))),
+              "wall_s": round(float(st["wall_s"]) + before.get("wall_s", 0.0), 1), "validation": st.get("best", {}),
+              **({"init": before["weights"]} if before else {})}
     payload = {"format": WEIGHTS_FORMAT, "version": WEIGHTS_VERSION, "input_size": INPUT_SIZE,
                "model": {k: v.half() if v.is_floating_point() else v for k, v in ck["model"].items()},
                "record": record}
