@@ -383,10 +383,11 @@ def test_a_sigterm_to_the_data_workers_too_still_stops_cleanly(train_data, test_
     cfg.train.num_workers, cfg.train.checkpoint_every, cfg.train.batch_size = 1, 100, 1  # the worker mid-epoch
     real_loss, steps, survived = train_module.compute_loss, [], []
 
-    def children():
+    def children():  # this process's DataLoader workers (other tests may have left other children)
         pid = os.getpid()
-        return [int(c) for t in os.listdir(f"/proc/{pid}/task")
+        kids = [int(c) for t in os.listdir(f"/proc/{pid}/task")
                 for c in Path(f"/proc/{pid}/task/{t}/children").read_text().split()]
+        return [k for k in kids if Path(f"/proc/{k}/comm").read_text().strip() == "pt_data_worker"]
 
     def loss_then_sigterm_all(model, *a, **k):
         if model.training:
@@ -403,6 +404,6 @@ def test_a_sigterm_to_the_data_workers_too_still_stops_cleanly(train_data, test_
 
     monkeypatch.setattr(train_module, "compute_loss", loss_then_sigterm_all)
     stopped = train(cfg, train_data, tmp_path / "run", progress=False)
-    assert survived == [True]  # the worker left the signal to the trainer, which ended it itself
+    assert survived and all(survived)  # the workers left the signal to the trainer, which ended them itself
     assert stopped["stopped_by"] == "SIGTERM" and stopped["steps"] == 2
     assert read_checkpoint(tmp_path / "run/checkpoints/last.pt")["step"] == 2
