@@ -88,9 +88,10 @@ def _run_together(jobs: list[tuple[list[str], str]], log: dict) -> None:
             failed.append(stage)
         log.setdefault(stage, []).append({"command": text, "seconds": round(time.monotonic() - t0, 1),
                                           "threads": env.get("OMP_NUM_THREADS", "all"), "exit": proc.returncode})
-    if failed or stopped:
-        raise SystemExit("; ".join([f"stage {', '.join(failed)} failed"] * bool(failed)
-                                   + [f"stage {', '.join(stopped)} stopped: rerun to resume"] * bool(stopped)))
+    problems = ([f"stage {', '.join(failed)} failed"] if failed else []) + \
+        ([f"stage {', '.join(stopped)} stopped: rerun to resume"] if stopped else [])
+    if problems:
+        raise SystemExit("; ".join(problems))
 
 
 def _steps_done(run: Path) -> int:

@@ -71,9 +71,9 @@ def _cmd_hand_train_keypoints(args: argparse.Namespace) -> int:
     from ddfho.handpose.keypoint_train import export_weights, train
 
     if args.steps > 0:
+        init = args.init or (None if args.no_init else "default")
         last = train(args.data, args.out, steps=args.steps, batch=args.batch, lr=args.lr, threads=args.threads,
-                     init=args.init or (None if args.no_init else "default"), val_every=args.val_every, progress=not args.quiet,
-                     minutes=args.minutes)
+                     init=init, val_every=args.val_every, progress=not args.quiet, minutes=args.minutes)
         print(f"trained keypoint net: {last}")
     if args.export:
         path = export_weights(args.out, args.export, data_command=args.data_command or f"data: {args.data}")

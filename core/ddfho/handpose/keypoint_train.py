@@ -310,7 +310,7 @@ def _train(data, run, steps: int = 20000, batch: int = 32, lr: float = 1e-3,
     elif init is not None:  # keypoint weights (e.g. the shipped ones): go on from them, the schedule afresh
         from ddfho.handpose.keypoint_net import load_net, read_weights
 
-        net.load_state_dict(load_net(init).state_dict())
+        net.load_state_dict(load_net(init).state_dict())  # checks the file and that its tensors fit
         before = read_weights(init).get("record") or {}
         state["init"] = {"weights": str(init), "samples_seen": int(before.get("samples_seen", 0)),
                          "steps": int(before.get("steps", 0)), "wall_s": float(before.get("wall_s", 0.0))}
@@ -400,8 +400,10 @@ def export_weights(run, output, data_command: str = "") -> Path:
     ck = torch.load(src, map_location="cpu", weights_only=True)
     st = ck["state"]
     before = st.get("init") or {}  # a warm start's lineage: its samples and steps count too
-    record = {"data_command": data_command, "checkpoint": src.name, "steps": int(st["step"]) + before.get("steps", 0),
-              "samples_seen": int(st["samples_seen"]) + before.get("samples_seen", 0), "train_samples": int(ck.get("train_samples", st.get("train_samples", 0))),
+    record = {"data_command": data_command, "checkpoint": src.name,
+              "steps": int(st["step"]) + before.get("steps", 0),
+              "samples_seen": int(st["samples_seen"]) + before.get("samples_seen", 0),
+              "train_samples": int(ck.get("train_samples", st.get("train_samples", 0))),
               "wall_s": round(float(st["wall_s"]) + before.get("wall_s", 0.0), 1), "validation": st.get("best", {}),
               **({"init": before["weights"]} if before else {})}
     payload = {"format": WEIGHTS_FORMAT, "version": WEIGHTS_VERSION, "input_size": INPUT_SIZE,
