@@ -1,19 +1,14 @@
-"""Shared fixtures.  The open hand is built once per test session (about 3 s).
+"""Shared fixtures.  The open hand is read once per test session from its shipped asset.
 
 bpy (Blender as a Python module) is a declared test dependency (``pip install -e
 '.[test]'``): without it the run stops here with one error instead of skipping every
 Blender test and passing.
 """
 
-import os
 import sys
-import tempfile
 
 import pytest
 import torch
-
-# Keep the tests hermetic: derived-file caches go to a fresh folder, never the user's.
-os.environ["DDFHO_CACHE_DIR"] = tempfile.mkdtemp(prefix="ddfho-test-cache-")
 
 
 def pytest_configure(config):

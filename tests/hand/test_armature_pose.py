@@ -229,12 +229,29 @@ def test_imports_without_torch():
 
 # ---------------------------------------------------------------- the shipped rig asset
 
-def test_shipped_rig_asset_matches_open_hand():
+def test_shipped_rig_asset_is_the_hand_the_template_builds():
+    """The asset must follow the template source; the build differs by CPU, so compare surfaces.
+
+    Vertex positions from marching cubes and decimation move by up to ~0.6 mm between
+    machines (and the vertex order changes), so the check is geometric: the same
+    sizes, the same joints, surfaces within 1 mm of each other, the same skin weights
+    at matching points.  Any real change to the template moves more than that.
+    """
+    import trimesh
+    from scipy.spatial import cKDTree
+
     from ddfho.hand.rig_asset import REGENERATE, RIG_ASSET_PATH, build_rig_asset, load_rig_asset
 
     shipped, built = load_rig_asset(), build_rig_asset()
     fix = f"the shipped {RIG_ASSET_PATH.name} is out of date; regenerate it: `{REGENERATE}`"
     for key in ("vertices", "faces", "weights", "joints"):
         assert shipped[key].shape == built[key].shape and shipped[key].dtype == built[key].dtype, fix
-        assert np.allclose(shipped[key], built[key], atol=1e-6, rtol=0), fix
+    np.testing.assert_allclose(shipped["joints"], built["joints"], atol=1e-9, rtol=0, err_msg=fix)
+    np.testing.assert_allclose(shipped["weights"].sum(1), 1.0, atol=1e-5)
+    surfaces = [trimesh.Trimesh(a["vertices"], a["faces"], process=False) for a in (shipped, built)]
+    for mesh, other in ((surfaces[0], built), (surfaces[1], shipped)):
+        _, gap, _ = trimesh.proximity.closest_point(mesh, other["vertices"])
+        assert gap.max() < 1e-3 and gap.mean() < 1e-4, f"{fix} (surfaces {gap.max() * 1e3:.2f} mm apart)"
+    nearest = cKDTree(shipped["vertices"]).query(built["vertices"])[1]
+    assert np.abs(built["weights"] - shipped["weights"][nearest]).mean() < 0.01, fix
     assert RIG_ASSET_PATH.stat().st_size < 1_000_000

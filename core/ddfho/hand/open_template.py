@@ -1,16 +1,16 @@
 """The open hand: ddfho's own skinned right hand, needing no licensed files.
 
-Building the mesh takes about 3 s, so the result is cached on disk (in
-``$DDFHO_CACHE_DIR``, default ``~/.cache/ddfho``) under a key made of the builder's
-source code and the versions of the libraries it uses; any change rebuilds it.
+The hand is read from the shipped rig asset (:mod:`ddfho.hand.rig_asset`), the one
+source of its mesh, skin weights and joints for training, rendering, reconstruction
+and the Blender add-on alike.  It is not rebuilt at run time: the builder
+(:func:`build_from_source`: marching cubes, smoothing, quadric decimation) gives
+vertices that differ by up to about half a millimetre between CPUs, which would make
+renders and the add-on's rig differ from machine to machine.
 """
 
 from __future__ import annotations
 
 import functools
-import hashlib
-import os
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -19,23 +19,17 @@ from ddfho.hand import skeleton, template_mesh, template_skeleton
 from ddfho.hand.model import HandModel
 
 
-def cache_dir() -> Path:
-    """Where ddfho keeps derived files it can rebuild (never user data)."""
-    return Path(os.environ.get("DDFHO_CACHE_DIR") or Path.home() / ".cache" / "ddfho")
+def build_from_source() -> dict[str, np.ndarray]:
+    """Build the open hand from its procedural definition (about 3 s; needs scikit-image).
 
+    Only :mod:`ddfho.hand.rig_asset` calls this, to regenerate the shipped asset
+    after a change to the template.
 
-def _cache_key() -> str:
-    import skimage
-    import trimesh
-
-    h = hashlib.sha256()
-    for module in (template_mesh, template_skeleton, skeleton):
-        h.update(Path(module.__file__).read_bytes())
-    h.update(f"{np.__version__} {skimage.__version__} {trimesh.__version__}".encode())
-    return h.hexdigest()[:16]
-
-
-def _build() -> dict[str, np.ndarray]:
+    Returns:
+        ``joints`` (21, 3) float64 rest extended joints (16 MANO joints, then the 5
+        tips); ``verts`` (V, 3) float64 rest vertices; ``faces`` (F, 3) int64;
+        ``weights`` (V, 16) float64 skin weights.  Hand frame, metres.
+    """
     joints = template_skeleton.rest_extended_joints()
     verts, faces = template_mesh.build_template_mesh()
     weights = template_mesh.skinning_weights(verts, faces, joints)
@@ -43,32 +37,19 @@ def _build() -> dict[str, np.ndarray]:
 
 
 @functools.lru_cache(maxsize=1)
-def _assets() -> dict[str, np.ndarray]:
-    path = cache_dir() / f"open_hand-{_cache_key()}.npz"
-    try:
-        with np.load(path) as data:
-            return {k: data[k] for k in ("joints", "verts", "faces", "weights")}
-    except Exception:  # noqa: BLE001 - a missing or damaged cache (any error) means rebuild
-        pass
-    assets = _build()
-    try:
-        from ddfho.io_utils import atomic_path
+def _asset() -> dict[str, np.ndarray]:
+    from ddfho.hand.rig_asset import load_rig_asset
 
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, **assets)
-    except OSError:
-        pass  # a read-only home only costs the rebuild next time
-    return assets
+    return load_rig_asset()
 
 
 def open_hand(dtype: torch.dtype = torch.float32) -> HandModel:
-    """ddfho's open template as a :class:`HandModel` (about 6K vertices, 12K faces)."""
-    a = _assets()
+    """ddfho's open template as a :class:`HandModel` (6,002 vertices, 12,000 faces)."""
+    a = _asset()
     return HandModel(
         name="open-hand",
-        v_template=a["verts"],
-        faces=a["faces"],
+        v_template=a["vertices"],
+        faces=a["faces"].astype(np.int64),
         weights=a["weights"],
         j_template=a["joints"][: skeleton.NUM_JOINTS],
         tip_rest=a["joints"][skeleton.NUM_JOINTS:],

@@ -1,10 +1,15 @@
-"""The open hand as a file Blender can read without torch: mesh, skin weights, joints.
+"""The open hand's shipped rig asset: mesh, skin weights, joints (numpy only).
 
-Blender's Python has no torch, so it cannot build :func:`ddfho.hand.open_hand`; the
-add-on reads this shipped snapshot instead.  A test checks that the snapshot still
-equals ``open_hand()``; after changing the template, regenerate it with::
+This file is the one source of the open hand: :func:`ddfho.hand.open_hand` (torch)
+and the Blender add-on (no torch) both read it, so every machine poses, renders and
+rigs the same hand.  It is built from the procedural template
+(:func:`ddfho.hand.open_template.build_from_source`), whose output differs slightly
+between CPUs; a test checks that the asset is still the surface the builder makes.
+After changing the template, regenerate it with::
 
     python -m ddfho.hand.rig_asset --write
+
+Regenerating changes the hand every model was trained with; retrain or re-render after.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ _KEYS = ("vertices", "faces", "weights", "joints")
 
 
 def build_rig_asset() -> dict[str, np.ndarray]:
-    """The open hand's rig data, from :func:`ddfho.hand.open_hand` (needs torch).
+    """The open hand's rig data, built from source (needs scikit-image; about 3 s).
 
     Returns:
         ``vertices`` (V, 3) float32 rest vertices, hand frame, metres; ``faces`` (F, 3)
@@ -31,16 +36,14 @@ def build_rig_asset() -> dict[str, np.ndarray]:
         to 1); ``joints`` (21, 3) float64 rest extended joints (16 MANO joints, then
         the 5 tips), hand frame, metres.
     """
-    import torch
+    from ddfho.hand.open_template import build_from_source
 
-    from ddfho.hand.open_template import open_hand
-
-    hand = open_hand(torch.float64)
+    built = build_from_source()
     return {
-        "vertices": hand.v_template.numpy().astype(np.float32),
-        "faces": hand.faces.numpy().astype(np.int32),
-        "weights": hand.weights.numpy().astype(np.float32),
-        "joints": torch.cat([hand.j_template, hand.tip_rest]).numpy(),
+        "vertices": built["verts"].astype(np.float32),
+        "faces": built["faces"].astype(np.int32),
+        "weights": built["weights"].astype(np.float32),
+        "joints": np.asarray(built["joints"], dtype=np.float64),
     }
 
 
