@@ -72,9 +72,13 @@ def _cmd_hand_train_keypoints(args: argparse.Namespace) -> int:
 
     if args.steps > 0:
         init = args.init or (None if args.no_init else "default")
-        last = train(args.data, args.out, steps=args.steps, batch=args.batch, lr=args.lr, threads=args.threads,
-                     init=init, val_every=args.val_every, progress=not args.quiet, minutes=args.minutes)
-        print(f"trained keypoint net: {last}")
+        result = train(args.data, args.out, steps=args.steps, batch=args.batch, lr=args.lr, threads=args.threads,
+                       init=init, val_every=args.val_every, progress=not args.quiet, minutes=args.minutes)
+        if result["stopped_by"]:  # not finished: export nothing, and tell a script so
+            print(f"keypoint net stopped by {result['stopped_by']} at step {result['steps']}; "
+                  f"{result['checkpoint']} written: rerun the same command to go on")
+            return _stopped_exit_code(result["stopped_by"])
+        print(f"trained keypoint net: {result['checkpoint']} ({result['steps']} steps)")
     if args.export:
         path = export_weights(args.out, args.export, data_command=args.data_command or f"data: {args.data}")
         print(f"wrote {path}")
@@ -147,10 +151,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
           + (f"; stopped by {result['stopped_by']}: continue with the same command and --resume"
              if result.get("stopped_by") else ""))
     if result.get("stopped_by"):  # the run is not finished: a script must not go on as if it were
-        import signal
-
-        return 128 + signal.Signals[result["stopped_by"]].value
+        return _stopped_exit_code(result["stopped_by"])
     return 0
+
+
+def _stopped_exit_code(signal_name: str) -> int:
+    """The shell's exit status for a process ended by ``signal_name`` (128 + its number)."""
+    import signal
+
+    return 128 + signal.Signals[signal_name].value
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:

@@ -27,8 +27,6 @@ import csv
 import logging
 import math
 import os
-import signal
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +44,7 @@ from ddfho.checkpoint import config_of, load_weights, read_checkpoint, save_chec
 from ddfho.config import Config  # noqa: E402
 from ddfho.errors import DdfhoError  # noqa: E402
 from ddfho.io_utils import atomic_path, hold_folder_lock  # noqa: E402
+from ddfho.stop_signals import StopRequest, ignore_stop_signals  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -175,10 +174,11 @@ class Trainer:
                  init: str | Path | None = None):
         self.cfg = cfg
         self.init = init
-        self.stop_signal, self.stop_handled = None, False  # set by run(): _catch_stop_signals
         self.out = Path(out_dir)
         self.device = pick_device(device)
         self.dist = _setup_distributed(self.device)
+        # one-process runs only: the ranks of a distributed run could stop at different steps and hang
+        self.stop = StopRequest("stopping after this step and writing last.pt", enabled=self.dist.world == 1)
         if self.device.type == "cuda":
             self.device = torch.device("cuda", self.dist.local_rank)
             torch.cuda.set_device(self.device)
@@ -343,7 +343,7 @@ class Trainer:
         return DataLoader(dataset, batch_size=self.cfg.train.batch_size,
                           sampler=sampler, num_workers=self.cfg.train.num_workers, collate_fn=collate,
                           persistent_workers=False, pin_memory=self.device.type == "cuda",
-                          worker_init_fn=_leave_stop_signals_to_the_trainer if self.stop_handled else None)
+                          worker_init_fn=ignore_stop_signals if self.stop.handled else None)
 
     @torch.no_grad()
     def validate(self) -> dict | None:
@@ -368,30 +368,13 @@ class Trainer:
         return {k: v / count for k, v in sums.items()}
 
     def run(self) -> dict:
-        previous = self._catch_stop_signals()
-        try:
-            return self._run()
-        finally:
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
-            self.release()
-
-    def _catch_stop_signals(self) -> dict:
-        """SIGTERM/SIGINT ask the loop to stop after the current step (one-process runs
-        only: the ranks of a distributed run could stop at different steps and hang)."""
-        self.stop_signal, self.stop_handled = None, False
-        if self.dist.world != 1 or threading.current_thread() is not threading.main_thread():
-            return {}
-        self.stop_handled = True
-
-        def ask_to_stop(signum, _frame):
-            if self.stop_signal is not None:  # a second signal: stop now
-                raise KeyboardInterrupt
-            self.stop_signal = signal.Signals(signum).name
-            log.warning("%s: stopping after this step and writing last.pt (send it again to stop at once)",
-                        self.stop_signal)
-
-        return {sig: signal.signal(sig, ask_to_stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+        """Train to the configured steps, or until SIGTERM/SIGINT (then last.pt is written at
+        the step in progress and ``stopped_by`` names the signal)."""
+        with self.stop:
+            try:
+                return self._run()
+            finally:
+                self.release()
 
     def _run(self) -> dict:
         cfg = self.cfg
@@ -461,9 +444,9 @@ class Trainer:
                             self._save("best.pt", weights)
                 if self.step % cfg.train.checkpoint_every == 0:
                     self._save("last.pt")
-                if self.step >= self.total_steps or self.stop_signal is not None:
+                if self.step >= self.total_steps or self.stop.signal is not None:
                     break
-            if self.stop_signal is not None:
+            if self.stop.signal is not None:
                 break
             if self.step >= self.epoch_start + self.steps_per_epoch:
                 self.epoch, self.epoch_start = self.epoch + 1, self.epoch_start + self.steps_per_epoch
@@ -474,15 +457,7 @@ class Trainer:
             plot_curves(self.out / "metrics.csv", self.out / "curves.png")
         return {"steps": self.step, "epochs": self.epoch, "best_val_loss": self.best,
                 "seconds": time.perf_counter() - start, "checkpoint": str(self.ckpt_dir / "last.pt"),
-                "stopped_by": self.stop_signal}
-
-
-def _leave_stop_signals_to_the_trainer(_worker_id: int) -> None:
-    """DataLoader workers ignore SIGTERM/SIGINT: a signal sent to the whole process group
-    (Ctrl-C, ``pkill -f``, a service manager) must not kill them under the trainer, which
-    stops after its step and ends them itself (they also exit when it dies)."""
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+                "stopped_by": self.stop.signal}
 
 
 def training_time(csv_path: Path, until_step: int | None = None) -> tuple[float, int]:

@@ -170,6 +170,37 @@ def test_training_resumes_and_exports(tmp_path):
     load_net(out)
 
 
+def test_sigterm_stops_keypoint_training_at_the_step_and_the_rerun_goes_on(tmp_path, monkeypatch):
+    import os
+    import signal
+
+    import ddfho.handpose.keypoint_train as kt
+
+    data = _tiny_dataset(tmp_path / "data")
+    kw = dict(steps=4, batch=4, threads=1, init=None, val_every=100, progress=False)
+    full = kt.train(data, tmp_path / "full", **kw)
+    real_loss, calls = kt.loss_terms, []
+
+    def loss_then_sigterm(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:  # as `kill PID` would, in the middle of step 2
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real_loss(*a, **k)
+
+    monkeypatch.setattr(kt, "loss_terms", loss_then_sigterm)
+    stopped = kt.train(data, tmp_path / "run", **kw)
+    monkeypatch.setattr(kt, "loss_terms", real_loss)
+    assert stopped["stopped_by"] == "SIGTERM" and stopped["steps"] == 2
+    assert torch.load(tmp_path / "run/last.pt", weights_only=True)["state"]["step"] == 2  # not only every 200
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is gone with the run
+    resumed = kt.train(data, tmp_path / "run", **kw)
+    assert resumed["steps"] == full["steps"] == 4 and resumed["stopped_by"] is None and full["stopped_by"] is None
+    a = torch.load(full["checkpoint"], weights_only=True)["model"]
+    b = torch.load(resumed["checkpoint"], weights_only=True)["model"]
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+
+
 def test_training_goes_on_from_keypoint_weights_and_counts_their_samples(tmp_path):
     from ddfho.handpose.keypoint_net import load_net, read_weights
     from ddfho.handpose.keypoint_train import export_weights, train

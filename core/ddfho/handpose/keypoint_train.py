@@ -46,6 +46,7 @@ from ddfho.errors import DdfhoError
 from ddfho.handpose.keypoint_net import (INPUT_SIZE, WEIGHTS_FORMAT, WEIGHTS_VERSION, KeypointNet, crop_grid,
                                          crop_ray)
 from ddfho.io_utils import atomic_path
+from ddfho.stop_signals import StopRequest
 
 NEG_SHARE = 0.15
 ROTATION = math.radians(20)
@@ -112,7 +113,8 @@ def _colour(x: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
     blur = torch.from_numpy(rng.random(b) < 0.2)
     if blur.any():
         x[blur] = F.avg_pool2d(x[blur], 3, 1, 1, count_include_pad=False)
-    x = x + torch.randn_like(x) * u(0.0, 0.03, 1, 1, 1)
+    # the noise comes from the run's own generator (saved in last.pt), so a resume repeats it
+    x = x + torch.from_numpy(rng.standard_normal(x.shape, dtype=np.float32)) * u(0.0, 0.03, 1, 1, 1)
     return x.clamp(0, 1)
 
 
@@ -260,21 +262,32 @@ def _save(path: Path, payload: dict) -> None:
         torch.save(payload, tmp)
 
 
-def train(data, run, *args, threads: int = 2, **kwargs) -> Path:
+def train(data, run, *args, threads: int = 2, **kwargs) -> dict:
     """:func:`_train` with torch's thread count set to ``threads`` for the run and restored after
-    (the caller's process, e.g. a test session, keeps its own setting)."""
+    (the caller's process, e.g. a test session, keeps its own setting), stopping cleanly on
+    SIGTERM/SIGINT.
+
+    Returns:
+        ``checkpoint`` (Path of RUN/last.pt), ``steps`` done in all, ``stopped_by`` (the
+        signal's name when a signal stopped the run before its end, else None).
+    """
     before = torch.get_num_threads()
     torch.set_num_threads(max(1, int(threads)))
     try:
-        return _train(data, run, *args, **kwargs)
+        with StopRequest("stopping after this step and writing last.pt") as stop:
+            return _train(data, run, *args, stop=stop, **kwargs)
     finally:
         torch.set_num_threads(before)
 
 
 def _train(data, run, steps: int = 20000, batch: int = 32, lr: float = 1e-3,
            init: str | Path | None = "default", checkpoint_every: int = 200, val_every: int = 1000, seed: int = 0,
-           log_every: int = 50, progress: bool = True, minutes: float | None = None) -> Path:
-    """Train (or resume) the keypoint net on the "train" samples of ``data``; returns RUN/last.pt.
+           log_every: int = 50, progress: bool = True, minutes: float | None = None,
+           stop: StopRequest | None = None) -> dict:
+    """Train (or resume) the keypoint net on the "train" samples of ``data`` (returns as :func:`train`).
+
+    ``stop``: when its signal is set (SIGTERM, Ctrl-C) the run writes last.pt at the step
+    in progress and returns; a rerun resumes there.
 
     init: "default" (the trunk from the shipped DDF model's encoder), None (random), or a
     keypoint weights file to go on from (its samples seen are counted in the export).
@@ -286,7 +299,9 @@ def _train(data, run, steps: int = 20000, batch: int = 32, lr: float = 1e-3,
     """
     data, run = Path(data), Path(run)
     run.mkdir(parents=True, exist_ok=True)
-    net = KeypointNet().to(memory_format=torch.channels_last)
+    with torch.random.fork_rng(devices=[]):  # a seeded start that leaves the caller's generator alone
+        torch.manual_seed(seed)
+        net = KeypointNet().to(memory_format=torch.channels_last)
     for p in frozen_parameters(net):
         p.requires_grad_(False)
     opt = torch.optim.AdamW([p for p in net.parameters() if p.requires_grad], lr=lr, weight_decay=1e-4)
@@ -372,6 +387,7 @@ def _train(data, run, steps: int = 20000, batch: int = 32, lr: float = 1e-3,
             if progress:
                 print(json.dumps(row), flush=True)
         done = progress_share() >= 1.0
+        stopping = stop is not None and stop.signal is not None
         if val_names and (state["step"] % val_every == 0 or done):
             row = {"step": state["step"], **validate(net, cache, val_names)}
             log.write(json.dumps(row) + "\n")
@@ -382,12 +398,14 @@ def _train(data, run, steps: int = 20000, batch: int = 32, lr: float = 1e-3,
                 state["best"] = row
                 _save(run / "best.pt", {"format": RUN_FORMAT, "model": net.state_dict(), "state": dict(state),
                                         "train_samples": len(names)})
-        if state["step"] % checkpoint_every == 0 or done:
+        if state["step"] % checkpoint_every == 0 or done or stopping:
             state["train_samples"] = len(names)
             _save(last, {"format": RUN_FORMAT, "model": net.state_dict(), "optimizer": opt.state_dict(),
                          "state": state, "rng": rng.bit_generator.state})
+        if stopping:
+            break
     log.close()
-    return last
+    return {"checkpoint": last, "steps": state["step"], "stopped_by": stop.signal if stop is not None else None}
 
 
 def export_weights(run, output, data_command: str = "") -> Path:
