@@ -117,3 +117,33 @@ def test_intrinsics_without_camera_file(tmp_path):
     assert src == "EXIF" and K[0, 0] == pytest.approx(f)
     K, src = photo_intrinsics(tagged, 256, 256, focal=500.0)
     assert src == "--focal" and K[0, 0] == 500.0
+
+
+def test_a_tiny_find_does_not_hide_a_hand_the_keypoint_net_sees(monkeypatch):
+    """MediaPipe's only find is a small part of a gripping hand: the keypoint net is asked
+    before the tiny-hand verdict, which stands only when the net is not sure either."""
+    from ddfho.handpose.detect import Detection, HandDetector
+    from ddfho.handpose.keypoint_net import NetHand
+
+    class NoHands:
+        def detect(self, image):
+            return []
+
+    class Net:
+        score = 0.99
+
+        def predict(self, image, K, side="right", start=None):
+            uv = np.stack([np.linspace(60, 180, 21), np.linspace(50, 170, 21)], 1)
+            return NetHand(uv, np.zeros((21, 3)), self.score, side, (40.0, 30.0, 200.0, 190.0))
+
+    tiny = Detection(np.full((21, 2), 100.0) + np.linspace(0, 20, 21)[:, None], np.zeros((21, 3)), "right", 0.9,
+                     "crop search", (0.0, 0.0, 256.0, 256.0))
+    net = Net()
+    detector = HandDetector(NoHands(), keypoint_net=net)
+    monkeypatch.setattr(HandDetector, "_tiny_hand", lambda self, image: tiny)
+    photo = np.random.default_rng(1).uniform(0, 255, (256, 256, 3)).astype(np.uint8)
+    found = detector.detect(photo)
+    assert found.stage == "keypoint net" and found.size_px > 100
+    net.score = 0.2  # the net is not sure: the tiny find's verdict
+    with pytest.raises(DdfhoError, match=r"hand found is \d+ px across"):
+        detector.detect(photo)

@@ -11,7 +11,9 @@ its landmark stage works on a crop centred on the hand at about the right scale.
 4. ``keypoint net`` (when MediaPipe finds nothing): ddfho's own keypoint network
    (:mod:`~ddfho.handpose.keypoint_net`, trained on our renders) on the whole photo
    (or around the hand box), then on crops re-centred on its keypoints; its hand counts
-   when its presence score reaches :data:`NET_MIN_SCORE`.
+   when its presence score reaches :data:`NET_MIN_SCORE`.  It is asked before a hand
+   smaller than :data:`MIN_HAND_PX` is reported as too small (MediaPipe's small find
+   is often a part of a larger gripping hand).
 
 A crop-search hand counts only when a crop re-centred on it finds the same landmarks
 again (``_confirm``); the most confident few of each scale are tried.
@@ -207,16 +209,18 @@ class HandDetector:
         if found is None:
             found, n = self._search(image, side)
             tried += n
-        tiny = self._tiny_hand(image) if found is None else None
-        if tiny is not None:
-            raise DdfhoError(f"the only hand found is {tiny.size_px:.0f} px across; at least {MIN_HAND_PX:.0f} px "
-                             "are needed for its pose: use a photo where the hand is larger, or crop it")
         K = _guess_K(image) if K is None else np.asarray(K, dtype=np.float64)
         if found is None and self.keypoint_net is not None:
+            # before the tiny-hand verdict: MediaPipe's small find is often a part of a
+            # larger gripping hand that the net sees whole
             found = self._net_hand(image, K, side or "right", hand_box)
             if found is not None:
                 found.tried = tried
                 return found
+        tiny = self._tiny_hand(image) if found is None else None
+        if tiny is not None:
+            raise DdfhoError(f"the only hand found is {tiny.size_px:.0f} px across; at least {MIN_HAND_PX:.0f} px "
+                             "are needed for its pose: use a photo where the hand is larger, or crop it")
         if found is None:
             which = f"{side} hand" if side else "hand"
             hint = "" if hand_box is not None else " or give a rough box around it (--hand-box x0,y0,x1,y1)"
