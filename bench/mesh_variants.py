@@ -35,6 +35,10 @@ VARIANTS = {
     "poisson-global-iso": {"method": "poisson", "local_iso": None},
     "poisson-s1.5": {"method": "poisson", "smooth_sigma": 1.5},
     "poisson-t0.65": {"method": "poisson", "threshold": 0.65},
+    "poisson-r96": {"method": "poisson", "resolution": 96},
+    "poisson-r96-s1.5": {"method": "poisson", "resolution": 96, "smooth_sigma": 1.5},
+    "poisson-r128": {"method": "poisson", "resolution": 128},
+    "poisson-r128-f20k": {"method": "poisson", "resolution": 128, "max_faces": 20000},
 }
 
 
