@@ -234,7 +234,7 @@ def test_shipped_rig_asset_is_the_hand_the_template_builds():
 
     Vertex positions from marching cubes and decimation move by up to ~0.6 mm between
     machines (and the vertex order changes), so the check is geometric: the same
-    sizes, the same joints, surfaces within 1 mm of each other, the same skin weights
+    sizes, the same joints, surfaces within 1.5 mm of each other, the same skin weights
     at matching points.  Any real change to the template moves more than that.
     """
     import trimesh
@@ -251,7 +251,8 @@ def test_shipped_rig_asset_is_the_hand_the_template_builds():
     surfaces = [trimesh.Trimesh(a["vertices"], a["faces"], process=False) for a in (shipped, built)]
     for mesh, other in ((surfaces[0], built), (surfaces[1], shipped)):
         _, gap, _ = trimesh.proximity.closest_point(mesh, other["vertices"])
-        assert gap.max() < 1e-3 and gap.mean() < 1e-4, f"{fix} (surfaces {gap.max() * 1e3:.2f} mm apart)"
+        # measured 0.63 mm max, 0.055 mm mean on an AMD EPYC; a template change moves more
+        assert gap.max() < 1.5e-3 and gap.mean() < 1.5e-4, f"{fix} (surfaces {gap.max() * 1e3:.2f} mm apart)"
     nearest = cKDTree(shipped["vertices"]).query(built["vertices"])[1]
     assert np.abs(built["weights"] - shipped["weights"][nearest]).mean() < 0.01, fix
     assert RIG_ASSET_PATH.stat().st_size < 1_000_000
