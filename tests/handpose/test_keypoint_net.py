@@ -98,14 +98,14 @@ def test_chain_falls_back_to_the_net_where_mediapipe_finds_nothing(detectors, ha
     rec = pose_record(img, K, detector=chain, hand=hand64)
     d = rec["detector"]
     assert d["stage"] == "keypoint net" and d["keypoints_from"] == "keypoint net" and rec["side"] == "right"
-    # the net finds where the hand is, roughly: the shipped weights' keypoints are 31 px off
+    # the net finds where the hand is, roughly: the shipped weights' keypoints are 27 px off
     # on format-2 validation renders (docs/handpose.md); on this format-1 render, measured:
-    # centroid 32 px, mean 47 px, on a hand 119 px across (its keypoint box diagonal); the
-    # weights before (37 px on validation) gave 40 and 43 px
+    # centroid 43 px, mean 47 px, on a hand 119 px across (its keypoint box diagonal); the
+    # weights before (31 and 37 px on validation) gave 32 / 47 and 40 / 43 px
     det2 = np.asarray(d["detected_keypoints_2d"])
     assert np.linalg.norm(det2.mean(0) - k2.mean(0)) < 60.0
     assert np.linalg.norm(det2 - k2, axis=1).mean() < 70.0
-    # the fit follows the net's keypoints (measured 17 px, 10 px with the weights before; a
+    # the fit follows the net's keypoints (measured 15 px; 17 and 10 px with the weights before; a
     # fit that ignored them would be off by about the hand's size)
     assert rec["detector"]["reprojection_px"] < 25.0
 
