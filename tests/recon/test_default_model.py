@@ -20,10 +20,11 @@ from ddfho.examples import example, list_examples
 from ddfho.metrics import evaluate_points, sample_surface
 
 SHIPPED_EXAMPLES = ["bottle", "camera", "can", "knife"]
-#: Draft-quality mesh F@10mm of the shipped model (step 6,600 of the long run, 2026-12-21),
-#: Poisson meshing: bottle 0.64, camera 0.52, can 0.90, knife 0.44 (mean 0.63); the step-4,400
-#: model: 0.64, 0.51, 0.88, 0.48; the first default model (step 1,400, its depth fusion)
-#: scored 0.22, 0.31, 0.63, 0.09 (mean 0.31) and fails both bounds. A stand-in that
+#: Draft-quality mesh F@10mm of the shipped model (94,672 samples seen in the long run,
+#: 2026-12-22), Poisson meshing: bottle 0.65, camera 0.58, can 0.86, knife 0.46 (mean 0.64); the
+#: step-6,600 model: 0.64, 0.52, 0.90, 0.44; the step-4,400 model: 0.64, 0.51, 0.88, 0.48; the
+#: first default model (step 1,400, its depth fusion) scored 0.22, 0.31, 0.63, 0.09 (mean
+#: 0.31) and fails both bounds. A stand-in that
 #: puts a hand-sized blob in the hand's domain (tests/fixed_models.py) scores at most 0.17
 #: on one and 0.09 on average.
 CAN_F10_BOUND = 0.72
