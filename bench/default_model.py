@@ -274,12 +274,13 @@ def main(argv=None) -> int:
             ddf_eval = _eval_dir(ddf)
             _run([sys.executable, str(ROOT / "bench" / "compare.py"),
                   "--report", f"DDF-HO points={ddf_eval}#DDF-HO (DDF points)", "--report", f"DDF-HO mesh={ddf_eval}",
-                  "--report", f"SDF baseline={_eval_dir(sdf)}", "--markdown", str(runs / "compare.md"),
+                  "--report", f"SDF baseline={_eval_dir(sdf)}", "--baseline", "SDF baseline",
+                  "--markdown", str(runs / "compare.md"),
                   "-o", str(ROOT / "docs" / "images" / "ddf_vs_sdf.png")], log, "compare")
             if all((_eval_dir(runs / f"abl-{n}") / "report.json").is_file() for n in ABLATIONS):
                 _run([sys.executable, str(ROOT / "bench" / "compare.py"),
                       *[a for n in ABLATIONS for a in ("--report", f"{n} points={_eval_dir(runs / f'abl-{n}')}#DDF-HO (DDF points)")],
-                      "--markdown", str(runs / "ablations.md")], log, "compare-ablations")
+                      "--baseline", "full points", "--markdown", str(runs / "ablations.md")], log, "compare-ablations")
         if "export" in stages:
             steps = _steps_done(ddf)
             chosen = _chosen(ddf)
