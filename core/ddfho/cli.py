@@ -124,7 +124,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
         up=args.up, object_scale=args.scale,
     )
     report = run_synth(Path(args.out), settings, args.num, parse_shard(args.shard), args.workers, args.device,
-                       progress=not args.quiet, split=args.render_split)
+                       progress=not args.quiet, split=args.render_split, first=args.first)
     print(f"ddfho synth: {len(report.made)} made, {report.already_done} already done, {len(report.failed)} failed "
           f"of {report.requested} in this shard; {report.seconds:.1f} s"
           + (f" ({report.seconds_per_sample:.2f} s/sample)" if report.made else ""))
@@ -460,6 +460,8 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--num", type=int, help="number of samples in the dataset")
     synth.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
     synth.add_argument("--shard", metavar="I/N", help="render only samples k with k %% N == I")
+    synth.add_argument("--first", type=int, default=0, metavar="K",
+                       help="render only samples K..N-1 (a later part first; rerun without it for the rest)")
     synth.add_argument("--split", dest="render_split", choices=("train", "val", "test"),
                        help="render only the samples of this split (the same samples the full dataset has)")
     synth.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")

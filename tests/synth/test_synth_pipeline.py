@@ -258,3 +258,18 @@ def test_split_files_follow_a_render_that_is_still_running(tmp_path, fast_settin
     monkeypatch.setattr(runner, "refresh_splits", spy)
     run_synth(tmp_path / "ds", fast_settings(seed=7), num=2, progress=False)
     assert seen[0] == 1 and seen[-1] == 2  # after the first sample, and at the end
+
+
+def test_first_renders_a_later_part_of_the_dataset_and_the_rest_follows(tiny_dataset, tmp_path, fast_settings):
+    src, _ = tiny_dataset
+    root = tmp_path / "later-first"
+    report = run_synth(root, fast_settings(seed=7), num=4, first=3, progress=False)
+    assert report.requested == 1 and report.made == [3] and finished_samples(root) == {3}
+    a, b = read_sample(src, 3), read_sample(root, 3)
+    volatile = ("timings", "render")
+    assert {k: v for k, v in a.meta.items() if k not in volatile} == \
+           {k: v for k, v in b.meta.items() if k not in volatile}
+    for k in a.rays:
+        np.testing.assert_array_equal(a.rays[k], b.rays[k])
+    with pytest.raises(DdfhoError, match="--first 4"):
+        run_synth(root, fast_settings(seed=7), num=4, first=4, progress=False)

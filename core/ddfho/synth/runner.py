@@ -140,12 +140,16 @@ SPLITS_REFRESH_EVERY = 50
 
 
 def run_synth(root: Path, settings: SynthSettings, num: int, shard: tuple[int, int] = (0, 1), workers: int = 1,
-              device: str = "auto", progress: bool = True, split: str | None = None) -> SynthReport:
-    """Render samples ``0..num-1`` of this shard into ``root`` (resuming); with
+              device: str = "auto", progress: bool = True, split: str | None = None, first: int = 0) -> SynthReport:
+    """Render samples ``first..num-1`` of this shard into ``root`` (resuming); with
     ``split``, only those the plan puts in that split (each sample is a pure function of
-    the settings and its index, so these are the very samples of the full dataset)."""
+    the settings and its index, so these are the very samples of the full dataset).
+    ``first`` renders a later part of the dataset before the earlier one (the earlier
+    part follows when rerun with ``first=0``)."""
     if num < 1:
         raise DdfhoError("--num must be at least 1")
+    if not 0 <= first < num:
+        raise DdfhoError(f"--first {first}: need 0 <= first < --num ({num})")
     if workers < 1:
         raise DdfhoError("--workers must be at least 1")
     if split is not None and split not in ("train", "val", "test"):
@@ -158,7 +162,7 @@ def run_synth(root: Path, settings: SynthSettings, num: int, shard: tuple[int, i
         remove_stale_temporaries(root)  # other shards may be writing when sharded
     done = finished_samples(root)
     in_split = split_of_sample(settings)
-    wanted = [k for k in range(shard[0], num, shard[1]) if split is None or in_split(k) == split]
+    wanted = [k for k in range(shard[0], num, shard[1]) if k >= first and (split is None or in_split(k) == split)]
     todo = [k for k in wanted if k not in done and not _failure_path(root, k).exists()]
     report = SynthReport(requested=len(wanted), already_done=len(wanted) - len(todo))
     start = time.perf_counter()
