@@ -39,7 +39,37 @@ VARIANTS = {
     "poisson-r96-s1.5": {"method": "poisson", "resolution": 96, "smooth_sigma": 1.5},
     "poisson-r128": {"method": "poisson", "resolution": 128},
     "poisson-r128-f20k": {"method": "poisson", "resolution": 128, "max_faces": 20000},
+    # screened Poisson (Kazhdan and Hoppe 2013) of the same oriented hits, by pymeshlab
+    # (not a dependency: PYTHONPATH=DIR after `pip install --target DIR pymeshlab`)
+    "screened-d6": {"method": "screened", "depth": 6},
+    "screened-d7": {"method": "screened", "depth": 7},
+    "screened-d7-w10": {"method": "screened", "depth": 7, "pointweight": 10.0},
+    "screened-d7-w1": {"method": "screened", "depth": 7, "pointweight": 1.0},
 }
+
+
+def screened_poisson(grids, vis, dist, threshold, hand=None, max_faces=None, depth=7, pointweight=4.0,
+                     outlier_radius=0.05, min_neighbours=8, resolution=None):
+    """Screened Poisson (pymeshlab) of the oriented hits that ddfho.recon.poisson meshes,
+    cut back to the hand and decimated as ddfho's own meshes are."""
+    import pymeshlab
+
+    from ddfho.recon.meshing import SurfaceMesh, not_isolated
+    from ddfho.recon.poisson import oriented_hits
+
+    points, area, _ = oriented_hits(grids, vis, dist, threshold)
+    keep = not_isolated(points, outlier_radius, min_neighbours)
+    points, area = points[keep], area[keep]
+    normals = area / np.linalg.norm(area, axis=1, keepdims=True)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=points, v_normals_matrix=normals))
+    ms.generate_surface_reconstruction_screened_poisson(depth=depth, pointweight=pointweight, threads=1,
+                                                          preclean=True)
+    if max_faces:
+        ms.meshing_decimation_quadric_edge_collapse(targetfacenum=int(max_faces), preservenormal=True)
+    m = ms.current_mesh()
+    return SurfaceMesh(m.vertex_matrix().astype(np.float64), m.face_matrix().astype(np.int64),
+                       m.vertex_normal_matrix().astype(np.float64))
 
 
 def _cache(args) -> int:
@@ -110,7 +140,11 @@ def _score_one(z, meta, kwargs):
     on_points = evaluate_points(p, gt)
     kwargs = dict(kwargs)
     method = kwargs.pop("method", "fusion")
-    if method == "poisson":
+    if method == "screened":
+        mesh_fn = screened_poisson
+        args = {"threshold": meta["points_threshold"], "hand": (z["hand_v"], z["hand_f"]),
+                "max_faces": meta["max_faces"], **kwargs}
+    elif method == "poisson":
         from ddfho.recon.poisson import mesh_by_poisson as mesh_fn
 
         args = {"resolution": meta["resolution"], "threshold": meta["points_threshold"],
