@@ -2,7 +2,7 @@
 kinds, train DDF-HO and the SDF baseline on the same data with the same budget,
 calibrate DDF-HO's visibility threshold on val, evaluate both (and DDF-HO under
 hand-pose noise), train and evaluate the ablations, compare, and export DDF-HO as the
-shipped default model only when it beats the shipped one on val.
+shipped default model only when it beats the shipped one on val by ``--export-margin``.
 
     .venv/bin/python bench/default_model.py [--steps 28000] [--quality draft] [--only STAGE ...]
 
@@ -182,6 +182,8 @@ def main(argv=None) -> int:
     p.add_argument("--val-limit", type=int, default=64, help="val samples the threshold is calibrated on")
     p.add_argument("--noise-limit", type=int, default=100, help="test samples of each pose-noise evaluation")
     p.add_argument("--ablation-limit", type=int, default=200, help="test samples of each ablation's evaluation")
+    p.add_argument("--export-margin", type=float, default=0.01,
+                   help="val points F@5mm gain over the shipped model needed to export (64 val samples: smaller gains are noise)")
     p.add_argument("--only", nargs="+", choices=STAGES, help="run only these stages")
     p.add_argument("--rendered-so-far", action="store_true",
                    help="work on a frozen view DATA-v of the samples rendered so far (the render runs beside)")
@@ -287,9 +289,10 @@ def main(argv=None) -> int:
             new, old = _val_f5(chosen), _val_f5(runs / "shipped-calibrated.pt")
             verdict = {"val_points_f5": {"new": round(new, 4), "shipped": round(old, 4)}, "steps": steps,
                        "weights": chosen.name}
-            if new <= old:
+            if new < old + args.export_margin:
                 verdict["exported"] = False
-                print(f"[export] not exported: val points F@5mm {new:.3f} does not beat the shipped model's {old:.3f}")
+                print(f"[export] not exported: val points F@5mm {new:.3f} does not beat the shipped model's {old:.3f} "
+                      f"by {args.export_margin}")
             else:
                 from ddfho.checkpoint import read_checkpoint, samples_seen
                 from ddfho.data.sample_format import read_split
