@@ -48,10 +48,10 @@ VARIANTS = {
 }
 
 
-def screened_poisson(grids, vis, dist, threshold, hand=None, max_faces=None, depth=7, pointweight=4.0,
-                     outlier_radius=0.05, min_neighbours=8, resolution=None):
-    """Screened Poisson (pymeshlab) of the oriented hits that ddfho.recon.poisson meshes,
-    cut back to the hand and decimated as ddfho's own meshes are."""
+def screened_poisson(grids, vis, dist, threshold, max_faces=None, depth=7, pointweight=4.0,
+                     outlier_radius=0.05, min_neighbours=8):
+    """Screened Poisson (pymeshlab) of the oriented hits that ddfho.recon.poisson meshes
+    (the same outlier rule), decimated to ``max_faces``; not cut back to the hand."""
     import pymeshlab
 
     from ddfho.recon.meshing import SurfaceMesh, not_isolated
@@ -142,8 +142,7 @@ def _score_one(z, meta, kwargs):
     method = kwargs.pop("method", "fusion")
     if method == "screened":
         mesh_fn = screened_poisson
-        args = {"threshold": meta["points_threshold"], "hand": (z["hand_v"], z["hand_f"]),
-                "max_faces": meta["max_faces"], **kwargs}
+        args = {"threshold": meta["points_threshold"], "max_faces": meta["max_faces"], **kwargs}
     elif method == "poisson":
         from ddfho.recon.poisson import mesh_by_poisson as mesh_fn
 
