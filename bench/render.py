@@ -1,6 +1,6 @@
 """Time :func:`ddfho.render.render_sample` per stage on an ObMan-like sample.
 
-``.venv/bin/python bench/render.py [--n 5] [--size 256] [--samples 16] [--device auto]``
+``.venv/bin/python bench/render.py [--n 5] [--size 256] [--samples 16] [--device auto] [--denoise [--denoise-prefilter FAST]] [--threads 1]``
 renders the open hand (``wrap`` preset, palm to the camera) beside a cylinder at
 0.5 m with ObMan's camera (fx = fy = 480 at 256 px, scaled with ``--size``) and
 prints the median and maximum seconds of each stage over ``--n`` draws (the first
@@ -45,8 +45,16 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=16)
     ap.add_argument("--device", default="auto", choices=("auto", "cpu", "gpu"))
     ap.add_argument("--denoise", action="store_true")
+    ap.add_argument("--denoise-prefilter", choices=("NONE", "FAST", "ACCURATE"), default=None,
+                    help="OIDN's guide prefilter (default: ddfho.render.cycles.DENOISE_PREFILTER)")
+    ap.add_argument("--threads", type=int, default=0, help="Cycles threads (0: one per core; a synth worker uses 1)")
     ap.add_argument("--backgrounds", default=None, help="folder of background images")
     args = ap.parse_args(argv)
+    from ddfho.render import cycles
+
+    if args.denoise_prefilter:
+        cycles.DENOISE_PREFILTER = args.denoise_prefilter
+    cycles.set_render_threads(args.threads)
     hand, obj, K = ob_man_like_sample(args.size)
     rows, device = [], None
     for i in range(args.n + 1):
@@ -60,7 +68,8 @@ def main(argv=None) -> int:
         rows.append(res.timings)
     stages = list(rows[0])
     report = {
-        "size": args.size, "samples": args.samples, "denoise": args.denoise, "device": device, "n": args.n,
+        "size": args.size, "samples": args.samples, "denoise": args.denoise,
+        "denoise_prefilter": cycles.DENOISE_PREFILTER if args.denoise else None, "threads": args.threads, "device": device, "n": args.n,
         "first_sample_total_s": round(first["total"], 3),
         "median_s": {k: round(float(np.median([r[k] for r in rows])), 3) for k in stages},
         "max_s": {k: round(float(np.max([r[k] for r in rows])), 3) for k in stages},

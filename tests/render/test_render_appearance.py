@@ -141,3 +141,28 @@ def test_hand_is_lit_like_skin(posed_hand, seed):
     assert (px.max(1) >= 254).mean() < 0.05  # not blown out
     assert px.mean() > 8  # not black
     assert px[:, 0].mean() > px[:, 2].mean()
+
+
+@pytest.mark.bpy
+def test_denoised_render_keeps_the_colours_without_the_grain(posed_hand):
+    """``ddfho synth`` renders denoised (a photo-trained hand detector needs it): the
+    denoiser must remove the path tracer's pixel noise on the skin, not change its
+    colour (the guides are prefiltered the fast way, ddfho.render.cycles)."""
+    from scipy import ndimage
+
+    from ddfho.render import render_sample
+
+    K = np.array([[110.0, 0.0, 47.5], [0.0, 110.0, 47.5], [0.0, 0.0, 1.0]])
+    obj = mesh_of(trimesh.creation.box((0.04, 0.04, 0.04)), (0.07, 0.0, 0.5))
+    app = sample_appearance(np.random.default_rng(3))
+    raw, clean = (render_sample(posed_hand, obj, K, 96, 96, appearance=app, samples=4, device="cpu", denoise=d)
+                  for d in (False, True))
+    inner = ndimage.binary_erosion(raw.segm == 1, iterations=2)  # the skin, off its edges
+    assert inner.sum() > 150 and np.array_equal(raw.segm, clean.segm)
+
+    def grain(rgb):  # pixel-to-pixel noise: the high-pass residue of a 3x3 median
+        g = rgb.astype(float).mean(axis=2)
+        return np.abs(g - ndimage.median_filter(g, size=3))[inner].mean()
+
+    assert grain(clean.rgb) < 0.3 * grain(raw.rgb)
+    assert np.abs(clean.rgb[inner].astype(float).mean(0) - raw.rgb[inner].astype(float).mean(0)).max() < 4

@@ -26,6 +26,13 @@ DEVICES = ("auto", "cpu", "gpu")
 
 _probe_cache: dict[str, list[tuple[str, str]]] = {}
 
+#: OIDN's prefilter of the albedo and normal guide passes when denoising.  Blender's
+#: default, ``ACCURATE``, runs the network on each guide pass too (three passes in
+#: all); ``FAST`` keeps the guides as rendered.  On the data renders (256 px, 16
+#: samples, docs/render.md) it cuts the denoised beauty render from about 6.2 to 3.1 s
+#: on one thread and changes the image by 48-50 dB PSNR (a level of 8-bit noise).
+DENOISE_PREFILTER = "FAST"
+
 
 def _gpu_devices(prefs, backend: str) -> list:
     """The enabled-able device entries of ``backend`` (empty if it is unsupported here)."""
@@ -93,7 +100,8 @@ def configure_cycles(scene, samples: int = 16, device: str = "auto", denoise: bo
             :func:`ddfho.render.scene.build_scene`).
         samples: path-traced samples per pixel (fixed: no adaptive sampling).
         device: ``'auto'`` (GPU if any, else CPU), ``'cpu'`` or ``'gpu'``.
-        denoise: OpenImageDenoise on the beauty render (about 3x the time on a CPU).
+        denoise: OpenImageDenoise on the beauty render, guides prefiltered with
+            :data:`DENOISE_PREFILTER` (adds about a third of the render's time on a CPU).
     """
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise DdfhoError(f"samples = {samples!r} must be a positive integer")
@@ -105,6 +113,8 @@ def configure_cycles(scene, samples: int = 16, device: str = "auto", denoise: bo
     c.use_denoising = bool(denoise)
     if denoise:
         c.denoiser = "OPENIMAGEDENOISE"
+        c.denoising_input_passes = "RGB_ALBEDO_NORMAL"
+        c.denoising_prefilter = DENOISE_PREFILTER
     c.pixel_filter_type = "BLACKMAN_HARRIS"  # Blender's default, as ObMan rendered
     c.filter_width = 1.5
     # Light transport: enough bounces for skin and glossy objects, no caustics,
