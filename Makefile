@@ -28,7 +28,8 @@ venv:
 	$(VENV)/bin/ddfho worker --register
 
 test:
-	$(VENV)/bin/pytest -q
+	@# the 15 slowest tests are listed at the end: the suite must stay well under 15 minutes on 2 cores
+	$(VENV)/bin/pytest -q --durations=15
 
 test-slow:
 	$(VENV)/bin/pytest -q -m slow
