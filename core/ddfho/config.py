@@ -58,6 +58,10 @@ class DataConfig:
     # {uniform: 0.05, ..., near_miss: 0.2, test_like: 0.2}; None: the original kinds (a)-(d) as stored.
     ray_mix: dict | None = None
     sym_pairs_per_object: int = 1024
+    # Training only: Gaussian noise (radians) on the input hand pose (global rotation and the
+    # 45 articulation angles), drawn afresh every epoch; the ground truth stays the true
+    # object, moved into the noisy hand's frame (docs/training.md, "Pose noise"). 0: none.
+    pose_noise: float = 0.0
 
 
 @dataclass
@@ -132,6 +136,9 @@ class Config:
             raise DdfhoError(f"{source}: model.ihf_joints (K_3D) must be in 1..16")
         if self.data.ray_mix is not None:
             self._validate_ray_mix(source)
+        noise = self.data.pose_noise
+        if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0.0 <= noise <= 1.0:
+            raise DdfhoError(f"{source}: data.pose_noise must be a number of radians in [0, 1], got {noise!r}")
         if self.data.image_size % 32:
             raise DdfhoError(f"{source}: data.image_size must be a multiple of 32 (ResNet strides)")
 

@@ -135,6 +135,44 @@ def test_training_mode_is_deterministic_per_seed(synth_root, hand32):
         assert torch.equal(e1[k], e2[k]), k
 
 
+def _to_camera(item, key_o, key_d=None):
+    """Points (and unit directions) of an item, from its normalised frame to the camera's."""
+    T = item[B.NORM_TO_CAM].double()
+    p = item[key_o].double() @ T[:3, :3].T + T[:3, 3]
+    if key_d is None:
+        return p
+    d = item[key_d].double() @ T[:3, :3].T
+    return p, d / d.norm(dim=-1, keepdim=True)
+
+
+def test_training_pose_noise_perturbs_the_input_hand_not_the_truth(synth_root, hand32):
+    """data.pose_noise: the model sees a perturbed hand, drawn afresh every epoch, but its
+    ground truth (rays, hits, distances, mirrored pairs, SDF points) stays the true object
+    in the camera; evaluation items ignore it."""
+    clean = SyntheticDataset(synth_root, "train", small_config(), train=True, hand=hand32, seed=3, sdf=True)
+    noisy = SyntheticDataset(synth_root, "train", small_config(pose_noise=0.1), train=True, hand=hand32, seed=3,
+                             sdf=True)
+    for i in range(len(clean)):
+        a, b = clean[i], noisy[i]
+        assert (a[B.JOINTS_N] - b[B.JOINTS_N]).abs().max() > 0.01
+        assert (a[B.NORM_TO_CAM] - b[B.NORM_TO_CAM]).abs().max() > 1e-3
+        for o, d in ((B.RAYS_O, B.RAYS_D), (B.SYM_A_O, B.SYM_A_D), (B.SYM_B_O, B.SYM_B_D)):
+            (pa, da), (pb, db) = _to_camera(a, o, d), _to_camera(b, o, d)
+            torch.testing.assert_close(pb, pa, atol=2e-5, rtol=0)
+            torch.testing.assert_close(db, da, atol=2e-5, rtol=0)
+        assert torch.equal(a[B.RAYS_HIT], b[B.RAYS_HIT]) and torch.equal(a[B.SYM_HIT], b[B.SYM_HIT])
+        torch.testing.assert_close(b[B.RAYS_DIST], a[B.RAYS_DIST], atol=1e-5, rtol=0)  # the frames' scale is equal
+        torch.testing.assert_close(_to_camera(b, B.POINTS), _to_camera(a, B.POINTS), atol=2e-5, rtol=0)
+        torch.testing.assert_close(b[B.SDF], a[B.SDF], atol=1e-5, rtol=0)
+    first = noisy[0][B.JOINTS_N]
+    noisy.set_epoch(1)
+    assert (noisy[0][B.JOINTS_N] - first).abs().max() > 0.01
+    e_noisy = SyntheticDataset(synth_root, "train", small_config(pose_noise=0.1), train=False, hand=hand32)[0]
+    e_clean = SyntheticDataset(synth_root, "train", small_config(), train=False, hand=hand32)[0]
+    for k in e_clean:
+        assert torch.equal(e_noisy[k], e_clean[k]), k
+
+
 def test_sdf_points_sign_and_cache(synth_root, hand32):
     ds = SyntheticDataset(synth_root, "train", small_config(), train=False, hand=hand32, sdf=True)
     item, ex = ds.get(0)

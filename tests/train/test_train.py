@@ -218,6 +218,9 @@ def test_config_overrides_from_the_command_line():
         load_config(cpu, ["kind=sdf"])
     with pytest.raises(DdfhoError, match="unknown model options \\['foo'\\]"):
         load_config(cpu, ["model.foo=1"])
+    assert load_config(cpu, ["data.pose_noise=0.05"]).data.pose_noise == 0.05
+    with pytest.raises(DdfhoError, match="data.pose_noise must be a number of radians"):
+        load_config(cpu, ["data.pose_noise=-0.1"])
 
 
 def test_model_export_ships_half_precision_weights(tmp_path, capsys):

@@ -16,6 +16,12 @@ way for every reader:
    (``data.ray_mix``); mirrored pairs for objects with a reflective symmetry;
 5. optional SDF points (the SDF baseline), cached the same way.
 
+With ``data.pose_noise`` (training only) the model sees a perturbed hand pose while the
+ground truth stays the true object: the rays and SDF points, stored in the true hand's
+normalised frame, are moved into the perturbed hand's (:func:`normalised_shift`), so the
+model learns to put the object where the image shows it, not where exact finger joints
+would put it.
+
 :class:`HandObjectDataset` is the base of the readers' datasets; :func:`collate` stacks items.
 """
 
@@ -48,6 +54,30 @@ def _subset(n_have: int, n_want: int, rng: np.random.Generator | None) -> np.nda
     if rng is not None:
         return rng.choice(n_have, size=n_want, replace=n_have < n_want)
     return np.arange(n_want) % n_have
+
+
+def perturbed_pose(rec: Record, sigma: float, rng: np.random.Generator) -> Record:
+    """``rec`` with Gaussian noise of ``sigma`` radians on its global rotation (3 draws)
+    and then its 45 articulation angles (45 draws) of ``rng``."""
+    return replace(rec, global_orient=np.asarray(rec.global_orient, dtype=np.float64) + rng.normal(0, sigma, 3),
+                   pose=np.asarray(rec.pose, dtype=np.float64) + rng.normal(0, sigma, 45))
+
+
+def normalised_shift(true_obj_to_n: np.ndarray, obj_to_n: np.ndarray) -> tuple[np.ndarray, float]:
+    """The map from the true hand's normalised frame to another hand's (4x4 similarity,
+    ``obj_to_n @ inverse(true_obj_to_n)``) and its scale (distances multiply by it)."""
+    M = np.asarray(obj_to_n, dtype=np.float64) @ similarity_inverse(true_obj_to_n)
+    return M, float(np.cbrt(np.linalg.det(M[:3, :3])))
+
+
+def _moved(M: np.ndarray, scale: float, points=None, dirs=None):
+    """Points (N, 3) and unit directions (N, 3) through the similarity ``M``."""
+    out = []
+    if points is not None:
+        out.append(np.asarray(points, dtype=np.float64) @ M[:3, :3].T + M[:3, 3])
+    if dirs is not None:
+        out.append(np.asarray(dirs, dtype=np.float64) @ M[:3, :3].T / scale)
+    return out[0] if len(out) == 1 else out
 
 
 class ItemBuilder:
@@ -155,8 +185,14 @@ class ItemBuilder:
               "keypoints_2d_crop": to_crop_pixels(kp2, crop, S)}
         return item, ex
 
-    def build(self, rec: Record, rng: np.random.Generator | None, train: bool, extras: bool = False):
-        """The batch-contract dict (and, with ``extras``, a dict of by-products for checks)."""
+    def build(self, rec: Record, rng: np.random.Generator | None, train: bool, extras: bool = False,
+              truth: Record | None = None):
+        """The batch-contract dict (and, with ``extras``, a dict of by-products for checks).
+
+        ``truth``: the record with the true hand pose when ``rec`` carries a perturbed one
+        (training with ``data.pose_noise``): the ground truth is the true object, moved
+        from the true hand's normalised frame into ``rec``'s.
+        """
         cfg = self.cfg.data
         inputs, ex = self.inputs(rec, rng, train)
         rec = ex["record"]  # mirrored for left hands
@@ -165,26 +201,40 @@ class ItemBuilder:
         obj_to_n = h2n @ similarity_inverse(h2c) @ o2c
         f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
         crop, S = ex["box"], int(cfg.image_size)
+        gt_rec, gt_obj_to_n, shift = rec, obj_to_n, None
+        if truth is not None:
+            gt_rec = mirror_record(truth) if truth.side == "left" else truth
+            fr = self.hand_frames(gt_rec)
+            gt_obj_to_n = (fr["hand_to_normalised"] @ similarity_inverse(fr["hand_to_camera"])
+                           @ np.asarray(gt_rec.object_to_camera, dtype=np.float64))
+            shift = normalised_shift(gt_obj_to_n, obj_to_n)
 
         # ---- rays
-        rays = self.gt_rays_for(rec, obj_to_n)
+        rays = self.gt_rays_for(gt_rec, gt_obj_to_n)
         R = int(cfg.rays_per_object)
         from ddfho.ddf.sampling import training_ray_indices
 
         idx = training_ray_indices(rays["kind"], R, cfg.ray_mix, rng if train else None)  # data.ray_mix's kinds
         M = int(cfg.sym_pairs_per_object)
+        origins, dirs, dist = rays["origins"][idx], rays["dirs"][idx], rays["dist"][idx]
+        if shift is not None:
+            origins, dirs = _moved(*shift, origins, dirs)
+            dist = dist * shift[1]
         item = {
             **inputs,
-            B.RAYS_O: f32(rays["origins"][idx]),
-            B.RAYS_D: f32(rays["dirs"][idx]),
+            B.RAYS_O: f32(origins),
+            B.RAYS_D: f32(dirs),
             B.RAYS_HIT: f32(rays["hit"][idx]),
-            B.RAYS_DIST: f32(np.where(rays["hit"][idx], rays["dist"][idx], 0.0)),
+            B.RAYS_DIST: f32(np.where(rays["hit"][idx], dist, 0.0)),
         }
         if "sym_a_origins" in rays and len(rays["sym_a_origins"]) and M > 0:
             j = _subset(len(rays["sym_a_origins"]), M, rng if train else None)
+            pairs = [rays[k][j] for k in ("sym_a_origins", "sym_a_dirs", "sym_b_origins", "sym_b_dirs")]
+            if shift is not None:
+                pairs = [*_moved(*shift, pairs[0], pairs[1]), *_moved(*shift, pairs[2], pairs[3])]
             item.update({
-                B.SYM_A_O: f32(rays["sym_a_origins"][j]), B.SYM_A_D: f32(rays["sym_a_dirs"][j]),
-                B.SYM_B_O: f32(rays["sym_b_origins"][j]), B.SYM_B_D: f32(rays["sym_b_dirs"][j]),
+                B.SYM_A_O: f32(pairs[0]), B.SYM_A_D: f32(pairs[1]),
+                B.SYM_B_O: f32(pairs[2]), B.SYM_B_D: f32(pairs[3]),
                 B.SYM_HIT: f32(rays["sym_a_hit"][j]), B.SYM_MASK: torch.ones(M),
             })
         else:  # no pairs: placeholders with unit directions, masked out
@@ -194,11 +244,14 @@ class ItemBuilder:
             item.update({B.SYM_A_O: z, B.SYM_A_D: d, B.SYM_B_O: z.clone(), B.SYM_B_D: d.clone(),
                          B.SYM_HIT: torch.zeros(M), B.SYM_MASK: torch.zeros(M)})
         if self.sdf:
-            sd = self.sdf_points_for(rec, obj_to_n)
+            sd = self.sdf_points_for(gt_rec, gt_obj_to_n)
             P = int(self.cfg.model.sdf_points_per_object)
             k = _subset(len(sd["points"]), P, rng if train else None)
-            item[B.POINTS] = f32(sd["points"][k])
-            item[B.SDF] = f32(sd["sdf"][k])
+            points, sdf = sd["points"][k], sd["sdf"][k]
+            if shift is not None:
+                points, sdf = _moved(shift[0], shift[1], points), sdf * shift[1]
+            item[B.POINTS] = f32(points)
+            item[B.SDF] = f32(sdf)
         if not extras:
             return item
         ex.update({"object_to_normalised": obj_to_n, "object_to_camera": o2c})
@@ -258,21 +311,25 @@ class HandObjectDataset(torch.utils.data.Dataset):
         paper's noisy-pose evaluation."""
         rec = self.record(i)
         if self.pose_noise > 0:
-            rng = np.random.default_rng([self.seed, int(i), 7])
-            rec = replace(rec, global_orient=np.asarray(rec.global_orient) + rng.normal(0, self.pose_noise, 3),
-                          pose=np.asarray(rec.pose) + rng.normal(0, self.pose_noise, 45))
+            rec = perturbed_pose(rec, self.pose_noise, np.random.default_rng([self.seed, int(i), 7]))
         return rec
+
+    def _build(self, i: int, extras: bool):
+        rec = self.observed_record(i)
+        sigma = float(getattr(self.cfg.data, "pose_noise", 0.0) or 0.0)
+        if self.train and sigma > 0:  # data.pose_noise: a fresh perturbation every epoch
+            noisy = perturbed_pose(rec, sigma, np.random.default_rng([self.seed, self.epoch, int(i), 13]))
+            return self.builder.build(noisy, self._rng(i), self.train, extras=extras, truth=rec)
+        return self.builder.build(rec, self._rng(i), self.train, extras=extras)
 
     def __getitem__(self, i: int) -> dict:
         if not -len(self) <= i < len(self):
             raise IndexError(i)
-        i = i % len(self)
-        return self.builder.build(self.observed_record(i), self._rng(i), self.train)
+        return self._build(i % len(self), extras=False)
 
     def get(self, i: int, extras: bool = True):
         """Like ``dataset[i]`` but also returns by-products (crop box, cropped mask, frames)."""
-        i = i % len(self)
-        return self.builder.build(self.observed_record(i), self._rng(i), self.train, extras=extras)
+        return self._build(i % len(self), extras=extras)
 
     def ground_truth(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The true object surface of sample ``i`` in the true hand frame (metres).
