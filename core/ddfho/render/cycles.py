@@ -29,8 +29,9 @@ _probe_cache: dict[str, list[tuple[str, str]]] = {}
 #: OIDN's prefilter of the albedo and normal guide passes when denoising.  Blender's
 #: default, ``ACCURATE``, runs the network on each guide pass too (three passes in
 #: all); ``FAST`` keeps the guides as rendered.  On the data renders (256 px, 16
-#: samples, docs/render.md) it cuts the denoised beauty render from about 6.2 to 3.1 s
-#: on one thread and changes the image by 48-50 dB PSNR (a level of 8-bit noise).
+#: samples, docs/render.md) it cuts the denoised beauty render from 7.2 to 3.2 s on one
+#: thread (2.7-3.8 s not denoised) and changes the image by 48-50 dB PSNR (a level of
+#: 8-bit noise here and there).
 DENOISE_PREFILTER = "FAST"
 
 
@@ -101,7 +102,7 @@ def configure_cycles(scene, samples: int = 16, device: str = "auto", denoise: bo
         samples: path-traced samples per pixel (fixed: no adaptive sampling).
         device: ``'auto'`` (GPU if any, else CPU), ``'cpu'`` or ``'gpu'``.
         denoise: OpenImageDenoise on the beauty render, guides prefiltered with
-            :data:`DENOISE_PREFILTER` (adds about a third of the render's time on a CPU).
+            :data:`DENOISE_PREFILTER` (adds well under a second at 256 px on a CPU).
     """
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise DdfhoError(f"samples = {samples!r} must be a positive integer")
