@@ -70,14 +70,14 @@ def normalised_shift(true_obj_to_n: np.ndarray, obj_to_n: np.ndarray) -> tuple[n
     return M, float(np.cbrt(np.linalg.det(M[:3, :3])))
 
 
-def _moved(M: np.ndarray, scale: float, points=None, dirs=None):
-    """Points (N, 3) and unit directions (N, 3) through the similarity ``M``."""
-    out = []
-    if points is not None:
-        out.append(np.asarray(points, dtype=np.float64) @ M[:3, :3].T + M[:3, 3])
-    if dirs is not None:
-        out.append(np.asarray(dirs, dtype=np.float64) @ M[:3, :3].T / scale)
-    return out[0] if len(out) == 1 else out
+def _moved_points(M: np.ndarray, points) -> np.ndarray:
+    """Points (N, 3) through the similarity ``M`` (4x4): (N, 3) float64."""
+    return np.asarray(points, dtype=np.float64) @ M[:3, :3].T + M[:3, 3]
+
+
+def _moved_dirs(M: np.ndarray, scale: float, dirs) -> np.ndarray:
+    """Unit directions (N, 3) through the similarity ``M`` of scale ``scale``: unit (N, 3)."""
+    return np.asarray(dirs, dtype=np.float64) @ M[:3, :3].T / scale
 
 
 class ItemBuilder:
@@ -218,7 +218,7 @@ class ItemBuilder:
         M = int(cfg.sym_pairs_per_object)
         origins, dirs, dist = rays["origins"][idx], rays["dirs"][idx], rays["dist"][idx]
         if shift is not None:
-            origins, dirs = _moved(*shift, origins, dirs)
+            origins, dirs = _moved_points(shift[0], origins), _moved_dirs(*shift, dirs)
             dist = dist * shift[1]
         item = {
             **inputs,
@@ -231,7 +231,8 @@ class ItemBuilder:
             j = _subset(len(rays["sym_a_origins"]), M, rng if train else None)
             pairs = [rays[k][j] for k in ("sym_a_origins", "sym_a_dirs", "sym_b_origins", "sym_b_dirs")]
             if shift is not None:
-                pairs = [*_moved(*shift, pairs[0], pairs[1]), *_moved(*shift, pairs[2], pairs[3])]
+                pairs = [_moved_points(shift[0], pairs[0]), _moved_dirs(*shift, pairs[1]),
+                         _moved_points(shift[0], pairs[2]), _moved_dirs(*shift, pairs[3])]
             item.update({
                 B.SYM_A_O: f32(pairs[0]), B.SYM_A_D: f32(pairs[1]),
                 B.SYM_B_O: f32(pairs[2]), B.SYM_B_D: f32(pairs[3]),
@@ -249,7 +250,7 @@ class ItemBuilder:
             k = _subset(len(sd["points"]), P, rng if train else None)
             points, sdf = sd["points"][k], sd["sdf"][k]
             if shift is not None:
-                points, sdf = _moved(shift[0], shift[1], points), sdf * shift[1]
+                points, sdf = _moved_points(shift[0], points), sdf * shift[1]
             item[B.POINTS] = f32(points)
             item[B.SDF] = f32(sdf)
         if not extras:
