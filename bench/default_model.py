@@ -9,12 +9,18 @@ shipped default model only when it beats the shipped one on val by ``--export-ma
 Every stage is a ddfho command that resumes when rerun, so running this again (in a
 later session) goes on where the last run stopped; finished stages are skipped.  The
 commands are printed as they run and recorded in RUNS/recipe.json for
-docs/BENCHMARKS.md.  Stages: data, rays, train-ddf, train-sdf, calibrate, eval-ddf,
+docs/BENCHMARKS.md.  Stages: data, rays, train-ddf, cool-ddf, train-sdf, calibrate, eval-ddf,
 eval-sdf, eval-noise, ablations, compare, export, examples.  Trainings run two side by
 side, one torch thread each, and so do evaluations.  DDF-HO is calibrated, evaluated and
 exported with its raw weights or its weight average (configs/cpu.yaml keeps one),
 whichever scores higher on val.  The learning rate of configs/cpu.yaml is constant, so a
 larger ``--steps`` resumes both trainings.
+
+The cool-ddf stage branches a cool-down off DDF-HO's last checkpoint (the
+warmup-stable-decay recipe): ``--cool-steps`` more steps on the same data with the
+learning rate falling linearly to 0, in its own run ``RUNS/cool-ddf-stepS`` (S the long
+run's step), so the long run itself stays at its constant rate and resumes as before.
+The cooled weights are a third export candidate beside the raw weights and the average.
 
 When ``runs/`` was lost but ``data/`` is re-rendered (bit-identical), the DDF-HO run
 starts again from the shipped model's weights (``ddfho train --init``) if that model
@@ -39,7 +45,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DDFHO = [str(Path(sys.executable).parent / "ddfho")]
-STAGES = ("data", "rays", "train-ddf", "train-sdf", "calibrate", "eval-ddf", "eval-sdf", "eval-noise", "ablations",
+STAGES = ("data", "rays", "train-ddf", "cool-ddf", "train-sdf", "calibrate", "eval-ddf", "eval-sdf", "eval-noise", "ablations",
           "compare", "export", "examples")
 SHIPPED = ROOT / "core" / "ddfho" / "models" / "default.pt"
 #: The paper's ablations (its Table 4 rows), each a model trained at the shorter budget.
@@ -123,9 +129,35 @@ def _ema_checkpoint(run: Path) -> Path | None:
     return dst if dst.is_file() else weight_average_checkpoint(run / "checkpoints" / "last.pt", dst)
 
 
+def _cool_run(run: Path) -> Path:
+    """The cool-down branch of the run's current last.pt (named by its step)."""
+    return run.parent / f"cool-{run.name.removeprefix('long-')}-step{_steps_done(run)}"
+
+
+def _cooled(run: Path) -> Path:
+    """The cool-down branch's last.pt with its val-calibrated threshold (in the branch's own
+    checkpoints folder, so the export records the branch's training time from its metrics.csv)."""
+    return _cool_run(run) / "checkpoints" / "calibrated-cool.pt"
+
+
+def _cooldown_info(run: Path, chosen: Path, cool_steps: int) -> list[str]:
+    """``model export --info`` arguments recording a cool-down branch (none for the run's own weights):
+    what it did, and the training time of the long run up to the branch point plus the branch's."""
+    if chosen != _cooled(run):
+        return []
+    from ddfho.train import training_time
+
+    step = _steps_done(run)
+    main_s, main_n = training_time(run / "metrics.csv", until_step=step)
+    cool_s, cool_n = training_time(_cool_run(run) / "metrics.csv")
+    return ["--info", f"cooldown={cool_steps} steps from {run.relative_to(ROOT)} step {step} (--init), learning rate "
+                      f"warm-up 20 steps then linear to 0 ({_cool_run(run).relative_to(ROOT)})",
+            "--info", f"train_seconds={main_s + cool_s:.1f}", "--info", f"train_sittings={main_n + cool_n}"]
+
+
 def _chosen(run: Path) -> Path:
-    """The run's calibrated raw or weight-average checkpoint, whichever scores higher on val."""
-    found = [c for c in (_calibrated(run, "raw"), _calibrated(run, "ema")) if c.is_file()]
+    """The run's calibrated raw, weight-average or cooled-down checkpoint, whichever scores higher on val."""
+    found = [c for c in (_calibrated(run, "raw"), _calibrated(run, "ema"), _cooled(run)) if c.is_file()]
     if not found:
         raise SystemExit(f"{run} has no calibrated checkpoint; run the calibrate stage first")
     return max(found, key=_val_f5)
@@ -177,6 +209,8 @@ def main(argv=None) -> int:
     p.add_argument("--machine", default="2-core CPU VM, no GPU", help="recorded in the exported model")
     p.add_argument("--steps", type=int, default=28000,
                    help="training steps of DDF-HO and of the SDF baseline (the same budget; 28,000 x batch 8 = 224K samples)")
+    p.add_argument("--cool-steps", type=int, default=400,
+                   help="steps of the cool-down branch (learning rate linearly to 0) off DDF-HO's last checkpoint")
     p.add_argument("--ablation-steps", type=int, default=7000, help="steps of each ablation (5x the old default's samples)")
     p.add_argument("--quality", default="draft", help="evaluation quality")
     p.add_argument("--val-limit", type=int, default=64, help="val samples the threshold is calibrated on")
@@ -226,11 +260,18 @@ def main(argv=None) -> int:
                 trains.append((_train_cmd(cfg, data, run, args.steps, sets, init), f"train-{kind}"))
         if trains:
             _run_together(trains, log)
+        cool = _cool_run(ddf)
+        if "cool-ddf" in stages and _steps_done(ddf) and _steps_done(cool) < args.cool_steps:
+            sets = ["train.lr_schedule=linear", "train.warmup_steps=20", "train.lr_final=0"]
+            _run(_train_cmd(cfg, data, cool, args.cool_steps, sets, init=ddf / "checkpoints" / "last.pt"), log,
+                 "cool-ddf")
         if "calibrate" in stages:  # raw weights, weight average and the shipped model on the same val samples
             shipped_cal = runs / "shipped-calibrated.pt"
             todo = [(ddf / "checkpoints" / "last.pt", _calibrated(ddf, "raw"), "calibrate"),
                     (_ema_checkpoint(ddf), _calibrated(ddf, "ema"), "calibrate-ema"),
                     (SHIPPED, shipped_cal, "calibrate-shipped")]
+            if _steps_done(cool) >= args.cool_steps:
+                todo.append((cool / "checkpoints" / "last.pt", _cooled(ddf), "calibrate-cool"))
             jobs = [(_calibrate_cmd(src, data, out, args.val_limit), stage) for src, out, stage in todo
                     if src is not None and not out.is_file()]
             for i in range(0, len(jobs), 2):
@@ -306,6 +347,7 @@ def main(argv=None) -> int:
                       "--info", f"samples_seen={seen}",
                       "--info", "rendered=" + ", ".join(f"{n} {s}" for s, n in rendered.items()),
                       "--info", f"recipe=bench/default_model.py --steps {args.steps}",
+                      *_cooldown_info(ddf, chosen, args.cool_steps),
                       "--info", f"machine={args.machine}"], log, "export")
                 verdict["exported"] = True
             log.setdefault("export-decision", []).append(verdict)
