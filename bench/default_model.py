@@ -45,8 +45,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DDFHO = [str(Path(sys.executable).parent / "ddfho")]
-STAGES = ("data", "rays", "train-ddf", "cool-ddf", "train-sdf", "calibrate", "eval-ddf", "eval-sdf", "eval-noise", "ablations",
-          "compare", "export", "examples")
+STAGES = ("data", "rays", "train-ddf", "cool-ddf", "train-sdf", "calibrate", "eval-ddf", "eval-sdf", "eval-noise",
+          "ablations", "compare", "export", "examples")
 SHIPPED = ROOT / "core" / "ddfho" / "models" / "default.pt"
 #: The paper's ablations (its Table 4 rows), each a model trained at the shorter budget.
 ABLATIONS = {"full": [], "no-rfa": ["model.rfa=false"], "no-ihf": ["model.ihf=false"],
