@@ -51,6 +51,8 @@ SHIPPED = ROOT / "core" / "ddfho" / "models" / "default.pt"
 #: The paper's ablations (its Table 4 rows), each a model trained at the shorter budget.
 ABLATIONS = {"full": [], "no-rfa": ["model.rfa=false"], "no-ihf": ["model.ihf=false"],
              "no-sym": ["loss.symmetry=false"]}
+#: The cool-down branch's learning rate: warmed up again, then linearly to 0.
+COOL_SETS = ("train.lr_schedule=linear", "train.warmup_steps=20", "train.lr_final=0")
 #: One shipped example per category: the first test-split sample whose object is at
 #: least 80 % visible (a rule, so the examples are not picked by how well they come out).
 EXAMPLE_CATEGORIES = ("bottle", "can", "camera", "knife")
@@ -115,10 +117,16 @@ def _eval_dir(run: Path, name: str = "eval-test") -> Path:
     return run / f"{name}-step{_steps_done(run)}"
 
 
-def _calibrated(run: Path, weights: str = "raw") -> Path:
-    """The run's last.pt (``weights`` "raw") or its weight average ("ema") with its
-    val-calibrated threshold (written by the calibrate stage)."""
-    return run / "checkpoints" / f"calibrated-{weights}-step{_steps_done(run)}.pt"  # beside last.pt: export reads metrics.csv
+def _calibrated(run: Path, limit: int, weights: str = "raw") -> Path:
+    """The run's last.pt (``weights`` "raw") or its weight average ("ema") with its threshold
+    calibrated on ``limit`` val samples (written by the calibrate stage)."""
+    return run / "checkpoints" / f"calibrated-{weights}-step{_steps_done(run)}-val{limit}.pt"  # beside last.pt: export reads metrics.csv
+
+
+def _shipped_calibrated(runs: Path, run: Path, limit: int) -> Path:
+    """The shipped model calibrated beside the run's current last.pt: named by the run's step,
+    so each gate calibrates it again on the view the candidates are calibrated on."""
+    return runs / f"shipped-calibrated-step{_steps_done(run)}-val{limit}.pt"
 
 
 def _ema_checkpoint(run: Path) -> Path | None:
@@ -134,33 +142,42 @@ def _cool_run(run: Path) -> Path:
     return run.parent / f"cool-{run.name.removeprefix('long-')}-step{_steps_done(run)}"
 
 
-def _cooled(run: Path) -> Path:
-    """The cool-down branch's last.pt with its val-calibrated threshold (in the branch's own
-    checkpoints folder, so the export records the branch's training time from its metrics.csv)."""
-    return _cool_run(run) / "checkpoints" / "calibrated-cool.pt"
+def _cooled(run: Path, limit: int) -> Path:
+    """The cool-down branch's last.pt with its threshold calibrated on ``limit`` val samples (in
+    the branch's own checkpoints folder, so the export records the branch's training time from
+    its metrics.csv)."""
+    return _cool_run(run) / "checkpoints" / f"calibrated-cool-val{limit}.pt"
 
 
-def _cooldown_info(run: Path, chosen: Path, cool_steps: int) -> list[str]:
+def _cooldown_info(run: Path, chosen: Path, limit: int) -> list[str]:
     """``model export --info`` arguments recording a cool-down branch (none for the run's own weights):
     what it did, and the training time of the long run up to the branch point plus the branch's."""
-    if chosen != _cooled(run):
+    if chosen != _cooled(run, limit):
         return []
     from ddfho.train import training_time
 
-    step = _steps_done(run)
+    step, cool = _steps_done(run), _cool_run(run)
     main_s, main_n = training_time(run / "metrics.csv", until_step=step)
-    cool_s, cool_n = training_time(_cool_run(run) / "metrics.csv")
-    return ["--info", f"cooldown={cool_steps} steps from {run.relative_to(ROOT)} step {step} (--init), learning rate "
-                      f"warm-up 20 steps then linear to 0 ({_cool_run(run).relative_to(ROOT)})",
+    cool_s, cool_n = training_time(cool / "metrics.csv")
+    return ["--info", f"cooldown={_steps_done(cool)} steps from {run.relative_to(ROOT)} step {step} (--init), "
+                      f"{' '.join(COOL_SETS)} ({cool.relative_to(ROOT)})",
             "--info", f"train_seconds={main_s + cool_s:.1f}", "--info", f"train_sittings={main_n + cool_n}"]
 
 
-def _chosen(run: Path) -> Path:
+def _chosen(run: Path, limit: int) -> Path:
     """The run's calibrated raw, weight-average or cooled-down checkpoint, whichever scores higher on val."""
-    found = [c for c in (_calibrated(run, "raw"), _calibrated(run, "ema"), _cooled(run)) if c.is_file()]
+    found = [c for c in (_calibrated(run, limit, "raw"), _calibrated(run, limit, "ema"), _cooled(run, limit))
+             if c.is_file()]
     if not found:
-        raise SystemExit(f"{run} has no calibrated checkpoint; run the calibrate stage first")
+        raise SystemExit(f"{run} has no checkpoint calibrated on {limit} val samples; run the calibrate stage first")
     return max(found, key=_val_f5)
+
+
+def _calibrated_indices(checkpoint: Path) -> list[int] | None:
+    """The val samples a calibrated checkpoint was scored on (None for calibrations older than the record)."""
+    from ddfho.checkpoint import read_checkpoint
+
+    return read_checkpoint(checkpoint)["extra"]["calibration"].get("indices")
 
 
 def _val_f5(checkpoint: Path) -> float:
@@ -213,11 +230,12 @@ def main(argv=None) -> int:
                    help="steps of the cool-down branch (learning rate linearly to 0) off DDF-HO's last checkpoint")
     p.add_argument("--ablation-steps", type=int, default=7000, help="steps of each ablation (5x the old default's samples)")
     p.add_argument("--quality", default="draft", help="evaluation quality")
-    p.add_argument("--val-limit", type=int, default=64, help="val samples the threshold is calibrated on")
+    p.add_argument("--val-limit", type=int, default=128,
+                   help="val samples the thresholds are calibrated on and the export is gated on")
     p.add_argument("--noise-limit", type=int, default=100, help="test samples of each pose-noise evaluation")
     p.add_argument("--ablation-limit", type=int, default=200, help="test samples of each ablation's evaluation")
     p.add_argument("--export-margin", type=float, default=0.01,
-                   help="val points F@5mm gain over the shipped model needed to export (64 val samples: smaller gains are noise)")
+                   help="val points F@5mm gain over the shipped model needed to export (smaller gains are noise)")
     p.add_argument("--only", nargs="+", choices=STAGES, help="run only these stages")
     p.add_argument("--rendered-so-far", action="store_true",
                    help="work on a frozen view DATA-v of the samples rendered so far (the render runs beside)")
@@ -262,16 +280,15 @@ def main(argv=None) -> int:
             _run_together(trains, log)
         cool = _cool_run(ddf)
         if "cool-ddf" in stages and _steps_done(ddf) and _steps_done(cool) < args.cool_steps:
-            sets = ["train.lr_schedule=linear", "train.warmup_steps=20", "train.lr_final=0"]
-            _run(_train_cmd(cfg, data, cool, args.cool_steps, sets, init=ddf / "checkpoints" / "last.pt"), log,
+            _run(_train_cmd(cfg, data, cool, args.cool_steps, list(COOL_SETS), init=ddf / "checkpoints" / "last.pt"), log,
                  "cool-ddf")
+        lim = args.val_limit
         if "calibrate" in stages:  # raw weights, weight average and the shipped model on the same val samples
-            shipped_cal = runs / "shipped-calibrated.pt"
-            todo = [(ddf / "checkpoints" / "last.pt", _calibrated(ddf, "raw"), "calibrate"),
-                    (_ema_checkpoint(ddf), _calibrated(ddf, "ema"), "calibrate-ema"),
-                    (SHIPPED, shipped_cal, "calibrate-shipped")]
+            todo = [(ddf / "checkpoints" / "last.pt", _calibrated(ddf, lim, "raw"), "calibrate"),
+                    (_ema_checkpoint(ddf), _calibrated(ddf, lim, "ema"), "calibrate-ema"),
+                    (SHIPPED, _shipped_calibrated(runs, ddf, lim), "calibrate-shipped")]
             if _steps_done(cool) >= args.cool_steps:
-                todo.append((cool / "checkpoints" / "last.pt", _cooled(ddf), "calibrate-cool"))
+                todo.append((cool / "checkpoints" / "last.pt", _cooled(ddf, lim), "calibrate-cool"))
             jobs = [(_calibrate_cmd(src, data, out, args.val_limit), stage) for src, out, stage in todo
                     if src is not None and not out.is_file()]
             for i in range(0, len(jobs), 2):
@@ -279,7 +296,7 @@ def main(argv=None) -> int:
         evals = []  # named after the checkpoints the trainings just left
         for kind in ("ddf", "sdf"):
             out = _eval_dir(runs / f"long-{kind}")
-            ckpt = _chosen(ddf) if kind == "ddf" and f"eval-{kind}" in stages else sdf / "checkpoints" / "last.pt"
+            ckpt = _chosen(ddf, lim) if kind == "ddf" and f"eval-{kind}" in stages else sdf / "checkpoints" / "last.pt"
             if f"eval-{kind}" in stages and not (out / "report.json").is_file():
                 evals.append(([*DDFHO, "evaluate", "--checkpoint", str(ckpt), "--data", str(data), "--split", "test",
                                "--quality", args.quality, "--out", str(out), "--quiet"], f"eval-{kind}"))
@@ -290,7 +307,7 @@ def main(argv=None) -> int:
             for sigma in ("0.1", "0.5"):
                 out = _eval_dir(ddf, f"eval-test-noise{sigma}")
                 if not (out / "report.json").is_file():
-                    noisy.append(([*DDFHO, "evaluate", "--checkpoint", str(_chosen(ddf)), "--data", str(data),
+                    noisy.append(([*DDFHO, "evaluate", "--checkpoint", str(_chosen(ddf, lim)), "--data", str(data),
                                    "--split", "test", "--quality", args.quality, "--pose-noise", sigma,
                                    "--limit", str(args.noise_limit), "--out", str(out), "--quiet"], "eval-noise"))
             if noisy:
@@ -302,12 +319,13 @@ def main(argv=None) -> int:
                         for n in names[i:i + 2] if _steps_done(runs / f"abl-{n}") < args.ablation_steps]
                 if pair:
                     _run_together(pair, log)
-            cals = [(_calibrate_cmd(runs / f"abl-{n}" / "checkpoints" / "last.pt", data, _calibrated(runs / f"abl-{n}"),
-                                    args.val_limit // 2), f"ablation-calibrate-{n}")
-                    for n in names if not _calibrated(runs / f"abl-{n}").is_file()]
+            alim = lim // 2
+            cals = [(_calibrate_cmd(runs / f"abl-{n}" / "checkpoints" / "last.pt", data,
+                                    _calibrated(runs / f"abl-{n}", alim), alim), f"ablation-calibrate-{n}")
+                    for n in names if not _calibrated(runs / f"abl-{n}", alim).is_file()]
             for i in range(0, len(cals), 2):
                 _run_together(cals[i:i + 2], log)
-            ev = [([*DDFHO, "evaluate", "--checkpoint", str(_calibrated(runs / f"abl-{n}")), "--data", str(data),
+            ev = [([*DDFHO, "evaluate", "--checkpoint", str(_calibrated(runs / f"abl-{n}", alim)), "--data", str(data),
                     "--split", "test", "--quality", args.quality, "--limit", str(args.ablation_limit), "--out",
                     str(_eval_dir(runs / f"abl-{n}")), "--quiet"], f"ablation-eval-{n}")
                   for n in names if not (_eval_dir(runs / f"abl-{n}") / "report.json").is_file()]
@@ -326,10 +344,15 @@ def main(argv=None) -> int:
                       "--baseline", "full points", "--markdown", str(runs / "ablations.md")], log, "compare-ablations")
         if "export" in stages:
             steps = _steps_done(ddf)
-            chosen = _chosen(ddf)
-            new, old = _val_f5(chosen), _val_f5(runs / "shipped-calibrated.pt")
+            chosen, shipped_cal = _chosen(ddf, lim), _shipped_calibrated(runs, ddf, lim)
+            if not shipped_cal.is_file():
+                raise SystemExit(f"{shipped_cal} is missing; run the calibrate stage first")
+            if _calibrated_indices(chosen) != _calibrated_indices(shipped_cal):
+                raise SystemExit(f"{chosen} and {shipped_cal} were calibrated on different val samples; delete "
+                                 f"both and run the calibrate stage again")
+            new, old = _val_f5(chosen), _val_f5(shipped_cal)
             verdict = {"val_points_f5": {"new": round(new, 4), "shipped": round(old, 4)}, "steps": steps,
-                       "weights": chosen.name}
+                       "val_samples": lim, "weights": chosen.name}
             if new < old + args.export_margin:
                 verdict["exported"] = False
                 print(f"[export] not exported: val points F@5mm {new:.3f} does not beat the shipped model's {old:.3f} "
@@ -347,7 +370,7 @@ def main(argv=None) -> int:
                       "--info", f"samples_seen={seen}",
                       "--info", "rendered=" + ", ".join(f"{n} {s}" for s, n in rendered.items()),
                       "--info", f"recipe=bench/default_model.py --steps {args.steps}",
-                      *_cooldown_info(ddf, chosen, args.cool_steps),
+                      *_cooldown_info(ddf, chosen, lim),
                       "--info", f"machine={args.machine}"], log, "export")
                 verdict["exported"] = True
             log.setdefault("export-decision", []).append(verdict)

@@ -241,6 +241,7 @@ def calibrate(checkpoint, data_dir, split: str = "val", levels=("draft",), limit
         "visibility_threshold": chosen,
         "criterion": "highest mean points F@5mm over the samples (ties: the lower threshold)",
         "split": split, "data": _shown(data_dir), "samples": n, "seconds": round(time.perf_counter() - start, 1),
+        "indices": [int(r["index"]) for r in rows],  # which samples: two calibrations compare only on the same ones
         "tables": tables,
     }
 

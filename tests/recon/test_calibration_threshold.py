@@ -147,6 +147,7 @@ def test_calibrate_command_end_to_end(tiny_checkpoint, tmp_path):
                  "-o", str(out), "--work", str(tmp_path / "work"), "--quiet"]) == 0
     record = read_checkpoint(out)["extra"]["calibration"]
     assert set(record["visibility_threshold"]) == {"draft"} and record["samples"] == 1
+    assert record["indices"] == [0]  # which samples, so two calibrations are compared only on the same ones
     model, cfg = load_model(out)
     assert Reconstructor(model, cfg, quality="draft").points_threshold == record["visibility_threshold"]["draft"]
     again = calibrate(tiny_checkpoint, root, split="train", work=tmp_path / "work", progress=False)  # resumed rows
