@@ -190,6 +190,23 @@ def _val_f5(checkpoint: Path) -> float:
     return float(next(v["f@5mm"] for k, v in table.items() if abs(float(k) - float(t)) < 1e-9))
 
 
+def _val_rows(checkpoint: Path) -> list[dict]:
+    """Per-sample val scores of a calibrated checkpoint at its calibrated draft threshold, from
+    its calibration's work folder (rows as :func:`ddfho.metrics.paired.paired_differences` takes)."""
+    from ddfho.checkpoint import read_checkpoint
+
+    cal = read_checkpoint(checkpoint)["extra"]["calibration"]
+    t = float(cal["visibility_threshold"]["draft"])
+    lines = (checkpoint.parent / f"work-{checkpoint.stem}" / "rows.partial.jsonl").read_text().splitlines()
+    rows = [json.loads(x) for x in lines[1:1 + int(cal["samples"])]]  # the first line is the signature
+    out = []
+    for r in rows:
+        scores = next(v for k, v in r["draft"].items() if abs(float(k) - t) < 1e-9)
+        out.append({"index": r["index"], "category": r["category"], "f@5mm": scores["f@5mm"],
+                    "f@10mm": scores["f@10mm"]})
+    return out
+
+
 def _calibrate_cmd(ckpt: Path, data: Path, out: Path, limit: int) -> list[str]:
     return [*DDFHO, "calibrate", "--checkpoint", str(ckpt), "--data", str(data), "--split", "val", "--limit",
             str(limit), "--quality", "draft", "-o", str(out), "--work", str(out.parent / f"work-{out.stem}"), "--quiet"]
@@ -353,6 +370,15 @@ def main(argv=None) -> int:
             new, old = _val_f5(chosen), _val_f5(shipped_cal)
             verdict = {"val_points_f5": {"new": round(new, 4), "shipped": round(old, 4)}, "steps": steps,
                        "val_samples": lim, "weights": chosen.name}
+            try:  # for the record only: the rule is the margin, set before the figures are seen
+                from ddfho.metrics.paired import paired_differences
+
+                gain = paired_differences(_val_rows(chosen), _val_rows(shipped_cal))["overall"]["f@5mm"]
+                verdict["val_paired_f5"] = {k: round(gain[k], 4) for k in ("difference", "low", "high")}
+                print(f"[export] val points F@5mm, {chosen.name} - shipped, paired over {gain['pairs']} samples: "
+                      f"{gain['difference']:+.3f} [{gain['low']:+.3f}, {gain['high']:+.3f}]", flush=True)
+            except (OSError, KeyError, StopIteration) as e:
+                print(f"[export] no paired val gain ({type(e).__name__}: {e}): a calibration's work rows are gone")
             if new < old + args.export_margin:
                 verdict["exported"] = False
                 print(f"[export] not exported: val points F@5mm {new:.3f} does not beat the shipped model's {old:.3f} "
