@@ -193,7 +193,7 @@ def calibrate(checkpoint, data_dir, split: str = "val", levels=("draft",), limit
     """
     from ddfho.checkpoint import load_model
     from ddfho.data.factory import build_dataset, scoring_config
-    from ddfho.evaluate import _Partial
+    from ddfho.evaluate import _Partial, rows_still_valid
     from ddfho.io_utils import hold_folder_lock
     from ddfho.recon.reconstruct import Reconstructor
 
@@ -218,6 +218,9 @@ def calibrate(checkpoint, data_dir, split: str = "val", levels=("draft",), limit
     with closing(hold_folder_lock(work, "calibration")):
         partial = _Partial(work / "rows.partial.jsonl", signature)
         rows = partial.rows()[:n]
+        if len(kept := rows_still_valid(rows, dataset, range(n))) < len(rows):
+            rows = kept
+            partial.keep(rows)
         bar = None
         if progress:
             from tqdm import tqdm

@@ -73,6 +73,9 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
             signature["hand"] = "detected"
         partial = _Partial(out / PARTIAL_NAME, signature)
         rows = partial.rows()
+        if len(kept := rows_still_valid(rows, dataset, indices)) < len(rows):
+            rows = kept
+            partial.keep(rows)
         hands = None
         if detected and len(rows) < n:
             from ddfho.evaluation_hand import DetectedHands
@@ -211,6 +214,19 @@ def _loads(line: str):
         return None
 
 
+def rows_still_valid(rows: list[dict], dataset, positions) -> list[dict]:
+    """The leading ``rows`` of an interrupted run that are still the samples at ``positions``
+    of ``dataset``: a split whose files changed since (a view frozen again while a render
+    goes on can put other samples first) must not lend one sample's scores to another."""
+    kept = []
+    for row, i in zip(rows, positions):
+        sid = dataset.sample_index(i)
+        if sid is not None and int(row.get("index", -1)) != sid:
+            break
+        kept.append(row)
+    return kept
+
+
 class _Partial:
     """Append-only per-sample results (fsync'd line by line), so an interrupted
     evaluation loses at most the sample it was working on."""
@@ -241,6 +257,10 @@ class _Partial:
         with atomic_path(self.path) as tmp:
             tmp.write_text("".join(json.dumps(r) + "\n" for r in [self.header, *rows]))
         self._ready = True
+
+    def keep(self, rows: list[dict]) -> None:
+        """Keep only ``rows`` (the leading ones still valid) in the file."""
+        self._rewrite(rows)
 
     def append(self, row: dict) -> None:
         if not self._ready:  # no rows were kept: start the file afresh

@@ -277,6 +277,42 @@ def test_interrupted_evaluation_resumes_where_it_stopped(train_data, tmp_path, m
     assert rows(tmp_path / "resumed") == rows(tmp_path / "whole")
 
 
+def test_a_resumed_evaluation_redoes_rows_whose_samples_moved(train_data, tmp_path, monkeypatch):
+    """A split refrozen between an interrupted evaluation and its resume (a render going on
+    can put new samples first) must not lend one sample's scores to another."""
+    import shutil
+
+    from ddfho.data.sample_format import finished_samples, write_splits
+    from ddfho.evaluate import evaluate
+    from ddfho.recon.reconstruct import Reconstructor
+    from tests.fixed_models import fixed_checkpoint
+
+    root = tmp_path / "ds"
+    shutil.copytree(train_data, root)
+    ids = sorted(finished_samples(root))
+    write_splits(root, {i: "train" for i in ids[1:]})
+    ck = fixed_checkpoint(tmp_path / "fixed.pt")
+    real_call, calls = Reconstructor.__call__, []
+
+    def counted(self, item, progress=None, hand=None):
+        calls.append(int(item["index"]))
+        if len(calls) == 3 and not counted.resumed:
+            raise KeyboardInterrupt
+        return real_call(self, item, progress, hand)
+
+    counted.resumed = False
+    monkeypatch.setattr(Reconstructor, "__call__", counted)
+    with pytest.raises(KeyboardInterrupt):  # rows kept for ids[1] and ids[2]
+        evaluate(ck, root, tmp_path / "report", split="train", quality="draft", progress=False)
+    write_splits(root, {i: "train" for i in ids})  # ids[0] now comes first
+    calls.clear()
+    counted.resumed = True
+    resumed = evaluate(ck, root, tmp_path / "report", split="train", quality="draft", progress=False)
+    assert calls == ids  # nothing kept: the first kept row is no longer the first sample
+    fresh = evaluate(ck, root, tmp_path / "fresh", split="train", quality="draft", progress=False)
+    assert resumed["summary"]["points"]["overall"] == fresh["summary"]["points"]["overall"]
+
+
 def test_evaluation_partial_file_drops_a_torn_line_and_other_runs(tmp_path):
     from ddfho.evaluate import _Partial
 

@@ -301,6 +301,11 @@ class HandObjectDataset(torch.utils.data.Dataset):
     def record(self, i: int) -> Record:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def sample_index(self, i: int) -> int | None:
+        """The sample id at position ``i`` without reading the sample (None where the
+        layout has no cheap answer): lets a resumed evaluation check its rows."""
+        return None
+
     def _rng(self, i: int) -> np.random.Generator | None:
         if not self.train:
             return None

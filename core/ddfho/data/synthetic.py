@@ -76,6 +76,9 @@ class SyntheticDataset(HandObjectDataset):
     def __len__(self) -> int:
         return len(self.ids)
 
+    def sample_index(self, i: int) -> int:
+        return int(self.ids[i])
+
     def record(self, i: int) -> Record:
         sid = self.ids[i]
         s = read_sample(self.root, sid, rays=not self.compact_rays)
