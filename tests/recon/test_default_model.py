@@ -20,15 +20,16 @@ from ddfho.examples import example, list_examples
 from ddfho.metrics import evaluate_points, sample_surface
 
 SHIPPED_EXAMPLES = ["bottle", "camera", "can", "knife"]
-#: Draft-quality mesh F@10mm of the shipped model (94,672 samples seen in the long run,
-#: 2026-12-22), Poisson meshing: bottle 0.65, camera 0.58, can 0.86, knife 0.46 (mean 0.64); the
+#: Draft-quality mesh F@10mm of the shipped model (134,856 samples seen in the long run,
+#: 2026-12-23), Poisson meshing: bottle 0.73, camera 0.58, can 0.88, knife 0.57 (mean 0.69); the
+#: model of 94,672 samples seen: 0.65, 0.58, 0.86, 0.46 (mean 0.64, below the mean bound); the
 #: step-6,600 model: 0.64, 0.52, 0.90, 0.44; the step-4,400 model: 0.64, 0.51, 0.88, 0.48; the
 #: first default model (step 1,400, its depth fusion) scored 0.22, 0.31, 0.63, 0.09 (mean
 #: 0.31) and fails both bounds. A stand-in that
 #: puts a hand-sized blob in the hand's domain (tests/fixed_models.py) scores at most 0.17
 #: on one and 0.09 on average.
 CAN_F10_BOUND = 0.72
-MEAN_F10_BOUND = 0.45
+MEAN_F10_BOUND = 0.66
 
 
 def _scores(mesh_path, name):
