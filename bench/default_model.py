@@ -180,14 +180,17 @@ def _calibrated_indices(checkpoint: Path) -> list[int] | None:
     return read_checkpoint(checkpoint)["extra"]["calibration"].get("indices")
 
 
+def _at_threshold(by_threshold: dict, threshold: float) -> dict:
+    """The entry of a table keyed by visibility threshold (keys are JSON strings) at ``threshold``."""
+    return next(v for k, v in by_threshold.items() if abs(float(k) - float(threshold)) < 1e-9)
+
+
 def _val_f5(checkpoint: Path) -> float:
     """Mean points F@5mm on val at the checkpoint's calibrated draft threshold."""
     from ddfho.checkpoint import read_checkpoint
 
     cal = read_checkpoint(checkpoint)["extra"]["calibration"]
-    t = cal["visibility_threshold"]["draft"]
-    table = cal["tables"]["draft"]
-    return float(next(v["f@5mm"] for k, v in table.items() if abs(float(k) - float(t)) < 1e-9))
+    return float(_at_threshold(cal["tables"]["draft"], cal["visibility_threshold"]["draft"])["f@5mm"])
 
 
 def _val_rows(checkpoint: Path) -> list[dict]:
@@ -201,7 +204,7 @@ def _val_rows(checkpoint: Path) -> list[dict]:
     rows = [json.loads(x) for x in lines[1:1 + int(cal["samples"])]]  # the first line is the signature
     out = []
     for r in rows:
-        scores = next(v for k, v in r["draft"].items() if abs(float(k) - t) < 1e-9)
+        scores = _at_threshold(r["draft"], t)
         out.append({"index": r["index"], "category": r["category"], "f@5mm": scores["f@5mm"],
                     "f@10mm": scores["f@10mm"]})
     return out
