@@ -9,8 +9,8 @@ shipped default model only when it beats the shipped one on val by ``--export-ma
 Every stage is a ddfho command that resumes when rerun, so running this again (in a
 later session) goes on where the last run stopped; finished stages are skipped.  The
 commands are printed as they run and recorded in RUNS/recipe.json for
-docs/BENCHMARKS.md.  Stages: data, rays, train-ddf, cool-ddf, train-sdf, calibrate, eval-ddf,
-eval-sdf, eval-noise, ablations, compare, export, examples.  Trainings run two side by
+docs/BENCHMARKS.md.  Stages: data, rays, train-ddf, cool-ddf, train-sdf, calibrate-shipped,
+calibrate, eval-ddf, eval-sdf, eval-noise, ablations, compare, export, examples.  Trainings run two side by
 side, one torch thread each, and so do evaluations.  DDF-HO is calibrated, evaluated and
 exported with its raw weights or its weight average (configs/cpu.yaml keeps one),
 whichever scores higher on val.  The learning rate of configs/cpu.yaml is constant, so a
@@ -45,8 +45,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DDFHO = [str(Path(sys.executable).parent / "ddfho")]
-STAGES = ("data", "rays", "train-ddf", "cool-ddf", "train-sdf", "calibrate", "eval-ddf", "eval-sdf", "eval-noise",
-          "ablations", "compare", "export", "examples")
+STAGES = ("data", "rays", "train-ddf", "cool-ddf", "train-sdf", "calibrate-shipped", "calibrate", "eval-ddf",
+          "eval-sdf", "eval-noise", "ablations", "compare", "export", "examples")
 SHIPPED = ROOT / "core" / "ddfho" / "models" / "default.pt"
 #: The paper's ablations (its Table 4 rows), each a model trained at the shorter budget.
 ABLATIONS = {"full": [], "no-rfa": ["model.rfa=false"], "no-ihf": ["model.ihf=false"],
@@ -123,10 +123,18 @@ def _calibrated(run: Path, limit: int, weights: str = "raw") -> Path:
     return run / "checkpoints" / f"calibrated-{weights}-step{_steps_done(run)}-val{limit}.pt"  # beside last.pt: export reads metrics.csv
 
 
-def _shipped_calibrated(runs: Path, run: Path, limit: int) -> Path:
-    """The shipped model calibrated beside the run's current last.pt: named by the run's step,
-    so each gate calibrates it again on the view the candidates are calibrated on."""
-    return runs / f"shipped-calibrated-step{_steps_done(run)}-val{limit}.pt"
+def _shipped_calibrated(runs: Path, data: Path, limit: int) -> Path:
+    """The shipped model calibrated on the first ``limit`` val samples of ``data``: named by the
+    shipped file's content and by those samples, so it is calibrated once per model and view, and
+    can be calibrated while a training runs (stage calibrate-shipped). An export, or a view refrozen
+    with other samples first, needs a calibration of its own."""
+    import hashlib
+
+    from ddfho.data.sample_format import read_split
+
+    model = hashlib.sha256(SHIPPED.read_bytes()).hexdigest()[:10]
+    samples = hashlib.sha256(" ".join(map(str, read_split(data, "val")[:limit])).encode()).hexdigest()[:10]
+    return runs / f"shipped-calibrated-{model}-{samples}-val{limit}.pt"
 
 
 def _ema_checkpoint(run: Path) -> Path | None:
@@ -303,12 +311,13 @@ def main(argv=None) -> int:
             _run(_train_cmd(cfg, data, cool, args.cool_steps, list(COOL_SETS), init=ddf / "checkpoints" / "last.pt"), log,
                  "cool-ddf")
         lim = args.val_limit
-        if "calibrate" in stages:  # raw weights, weight average and the shipped model on the same val samples
-            todo = [(ddf / "checkpoints" / "last.pt", _calibrated(ddf, lim, "raw"), "calibrate"),
-                    (_ema_checkpoint(ddf), _calibrated(ddf, lim, "ema"), "calibrate-ema"),
-                    (SHIPPED, _shipped_calibrated(runs, ddf, lim), "calibrate-shipped")]
-            if _steps_done(cool) >= args.cool_steps:
-                todo.append((cool / "checkpoints" / "last.pt", _cooled(ddf, lim), "calibrate-cool"))
+        if "calibrate" in stages or "calibrate-shipped" in stages:  # candidates and shipped on the same val samples
+            todo = [(SHIPPED, _shipped_calibrated(runs, data, lim), "calibrate-shipped")]
+            if "calibrate" in stages:
+                todo += [(ddf / "checkpoints" / "last.pt", _calibrated(ddf, lim, "raw"), "calibrate"),
+                         (_ema_checkpoint(ddf), _calibrated(ddf, lim, "ema"), "calibrate-ema")]
+                if _steps_done(cool) >= args.cool_steps:
+                    todo.append((cool / "checkpoints" / "last.pt", _cooled(ddf, lim), "calibrate-cool"))
             jobs = [(_calibrate_cmd(src, data, out, args.val_limit), stage) for src, out, stage in todo
                     if src is not None and not out.is_file()]
             for i in range(0, len(jobs), 2):
@@ -364,7 +373,7 @@ def main(argv=None) -> int:
                       "--baseline", "full points", "--markdown", str(runs / "ablations.md")], log, "compare-ablations")
         if "export" in stages:
             steps = _steps_done(ddf)
-            chosen, shipped_cal = _chosen(ddf, lim), _shipped_calibrated(runs, ddf, lim)
+            chosen, shipped_cal = _chosen(ddf, lim), _shipped_calibrated(runs, data, lim)
             if not shipped_cal.is_file():
                 raise SystemExit(f"{shipped_cal} is missing; run the calibrate stage first")
             if _calibrated_indices(chosen) != _calibrated_indices(shipped_cal):
