@@ -1,4 +1,4 @@
-"""The default model's whole recipe, resumable: render the dataset (8,000 samples), add the training ray
+"""The default model's whole recipe, resumable: render the dataset (8,005 samples), add the training ray
 kinds, train DDF-HO and the SDF baseline on the same data with the same budget,
 calibrate DDF-HO's visibility threshold on val, evaluate both (and DDF-HO under
 hand-pose noise), train and evaluate the ablations, compare, and export DDF-HO as the
@@ -223,14 +223,22 @@ def _calibrate_cmd(ckpt: Path, data: Path, out: Path, limit: int) -> list[str]:
             str(limit), "--quality", "draft", "-o", str(out), "--work", str(out.parent / f"work-{out.stem}"), "--quiet"]
 
 
+def _without_num(data_command: str) -> list[str]:
+    """A ``ddfho synth`` command without its ``--num``: sample k is the same whatever the count,
+    so commands that differ only there render the same samples (the larger one more of them)."""
+    words = shlex.split(data_command)
+    return [w for i, w in enumerate(words) if w != "--num" and (i == 0 or words[i - 1] != "--num")]
+
+
 def _warm_start_source(data_command: str) -> Path | None:
-    """The shipped model, if this recipe exported it from the same data command."""
+    """The shipped model, if this recipe exported it from the same data (up to the sample count)."""
     if not SHIPPED.is_file():
         return None
     from ddfho.checkpoint import read_checkpoint
 
     info = (read_checkpoint(SHIPPED).get("extra") or {}).get("exported") or {}
-    return SHIPPED if info.get("data") == data_command and "default_model.py" in info.get("recipe", "") else None
+    same_data = _without_num(info.get("data", "")) == _without_num(data_command)
+    return SHIPPED if same_data and "default_model.py" in info.get("recipe", "") else None
 
 
 def _train_cmd(cfg: str, data: Path, run: Path, steps: int, sets: list[str], init: Path | None = None) -> list[str]:
@@ -249,7 +257,9 @@ def _train_cmd(cfg: str, data: Path, run: Path, steps: int, sets: list[str], ini
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", default="data/synth8k")
-    p.add_argument("--num", type=int, default=8000, help="samples (10 %% land in the test split, 10 %% in val)")
+    p.add_argument("--num", type=int, default=8016,
+                   help="samples tried (10 %% land in the test split, 10 %% in val); about 0.14 %% fail the grasp or "
+                        "visibility checks, so 8,016 tries give at least 8,000 samples")
     p.add_argument("--runs", default="runs")
     p.add_argument("--machine", default="2-core CPU VM, no GPU", help="recorded in the exported model")
     p.add_argument("--steps", type=int, default=28000,
