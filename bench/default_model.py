@@ -11,7 +11,8 @@ later session) goes on where the last run stopped; finished stages are skipped. 
 commands are printed as they run and recorded in RUNS/recipe.json for
 docs/BENCHMARKS.md.  Stages: data, rays, train-ddf, cool-ddf, train-sdf, calibrate-shipped,
 calibrate, eval-ddf, eval-sdf, eval-noise, ablations, compare, export, examples.  Trainings run two side by
-side, one torch thread each, and so do evaluations.  DDF-HO is calibrated, evaluated and
+side, one torch thread each, and so do evaluations (``--side-by-side 1`` runs the
+calibrations, ablations and evaluations one at a time, beside a training still going).  DDF-HO is calibrated, evaluated and
 exported with its raw weights or its weight average (configs/cpu.yaml keeps one),
 whichever scores higher on val.  The learning rate of configs/cpu.yaml is constant, so a
 larger ``--steps`` resumes both trainings.
@@ -275,6 +276,9 @@ def main(argv=None) -> int:
     p.add_argument("--export-margin", type=float, default=0.01,
                    help="val points F@5mm gain over the shipped model needed to export (smaller gains are noise)")
     p.add_argument("--only", nargs="+", choices=STAGES, help="run only these stages")
+    p.add_argument("--side-by-side", type=int, default=2, metavar="K",
+                   help="calibrations, ablation trainings and evaluations run K at a time, one torch thread each "
+                        "(1 when another training holds one of the 2 cores)")
     p.add_argument("--rendered-so-far", action="store_true",
                    help="work on a frozen view DATA-v of the samples rendered so far (the render runs beside)")
     args = p.parse_args(argv)
@@ -284,6 +288,9 @@ def main(argv=None) -> int:
     record = runs / "recipe.json"
     log: dict = {}  # this run's entries, merged into the record at the end (another stage may run beside it)
     stages = args.only or STAGES
+    if args.side_by_side < 1:
+        raise SystemExit(f"--side-by-side must be at least 1, got {args.side_by_side}")
+    k = args.side_by_side
     cfg = str(ROOT / "configs" / "cpu.yaml")
     data_command = f"ddfho synth --out {args.data} --num {args.num} --seed 0"
     methods = {"ddf": [], "sdf": ["model.kind=sdf"]}
@@ -330,8 +337,8 @@ def main(argv=None) -> int:
                     todo.append((cool / "checkpoints" / "last.pt", _cooled(ddf, lim), "calibrate-cool"))
             jobs = [(_calibrate_cmd(src, data, out, args.val_limit), stage) for src, out, stage in todo
                     if src is not None and not out.is_file()]
-            for i in range(0, len(jobs), 2):
-                _run_together(jobs[i:i + 2], log)
+            for i in range(0, len(jobs), k):
+                _run_together(jobs[i:i + k], log)
         evals = []  # named after the checkpoints the trainings just left
         for kind in ("ddf", "sdf"):
             out = _eval_dir(runs / f"long-{kind}")
@@ -353,23 +360,23 @@ def main(argv=None) -> int:
                 _run_together(noisy, log)
         if "ablations" in stages:
             names = list(ABLATIONS)
-            for i in range(0, len(names), 2):
+            for i in range(0, len(names), k):
                 pair = [(_train_cmd(cfg, data, runs / f"abl-{n}", args.ablation_steps, ABLATIONS[n]), f"ablation-{n}")
-                        for n in names[i:i + 2] if _steps_done(runs / f"abl-{n}") < args.ablation_steps]
+                        for n in names[i:i + k] if _steps_done(runs / f"abl-{n}") < args.ablation_steps]
                 if pair:
                     _run_together(pair, log)
             alim = lim // 2
             cals = [(_calibrate_cmd(runs / f"abl-{n}" / "checkpoints" / "last.pt", data,
                                     _calibrated(runs / f"abl-{n}", alim), alim), f"ablation-calibrate-{n}")
                     for n in names if not _calibrated(runs / f"abl-{n}", alim).is_file()]
-            for i in range(0, len(cals), 2):
-                _run_together(cals[i:i + 2], log)
+            for i in range(0, len(cals), k):
+                _run_together(cals[i:i + k], log)
             ev = [([*DDFHO, "evaluate", "--checkpoint", str(_calibrated(runs / f"abl-{n}", alim)), "--data", str(data),
                     "--split", "test", "--quality", args.quality, "--limit", str(args.ablation_limit), "--out",
                     str(_eval_dir(runs / f"abl-{n}")), "--quiet"], f"ablation-eval-{n}")
                   for n in names if not (_eval_dir(runs / f"abl-{n}") / "report.json").is_file()]
-            for i in range(0, len(ev), 2):
-                _run_together(ev[i:i + 2], log)
+            for i in range(0, len(ev), k):
+                _run_together(ev[i:i + k], log)
         if "compare" in stages:
             ddf_eval = _eval_dir(ddf)
             _run([sys.executable, str(ROOT / "bench" / "compare.py"),
