@@ -9,8 +9,8 @@ shipped default model only when it beats the shipped one on val by ``--export-ma
 Every stage is a ddfho command that resumes when rerun, so running this again (in a
 later session) goes on where the last run stopped; finished stages are skipped. The
 commands are printed as they run and recorded in RUNS/recipe.json for
-docs/BENCHMARKS.md. Stages: data, rays, train-ddf, cool-ddf, train-sdf, calibrate-
-shipped, calibrate, eval-ddf, eval-sdf, eval-noise, ablations, compare, export,
+docs/BENCHMARKS.md. Stages: data, rays, train-ddf, cool-ddf, train-sdf,
+calibrate-shipped, calibrate, eval-ddf, eval-sdf, eval-noise, ablations, compare, export,
 examples. Trainings run two side by side, one torch thread each, and so do evaluations
 (``--side-by-side 1`` runs the calibrations, ablations and evaluations one at a time,
 beside a training still going). DDF-HO is calibrated, evaluated and exported with its
