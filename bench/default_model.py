@@ -4,7 +4,7 @@ calibrate DDF-HO's visibility threshold on val, evaluate both (and DDF-HO under
 hand-pose noise), train and evaluate the ablations, compare, and export DDF-HO as the
 shipped default model only when it beats the shipped one on val by ``--export-margin``.
 
-    .venv/bin/python bench/default_model.py [--steps 28000] [--quality draft] [--only STAGE ...]
+    .venv/bin/python bench/default_model.py [--samples 224000] [--quality draft] [--only STAGE ...]
 
 Every stage is a ddfho command that resumes when rerun, so running this again (in a
 later session) goes on where the last run stopped; finished stages are skipped. The
@@ -15,7 +15,7 @@ examples. Trainings run two side by side, one torch thread each, and so do evalu
 (``--side-by-side 1`` runs the calibrations, ablations and evaluations one at a time,
 beside a training still going). DDF-HO is calibrated, evaluated and exported with its
 raw weights or its weight average (configs/cpu.yaml keeps one), whichever scores higher
-on val. The learning rate of configs/cpu.yaml is constant, so a larger ``--steps``
+on val. The learning rate of configs/cpu.yaml is constant, so a larger ``--samples``
 resumes both trainings.
 
 The cool-ddf stage branches a cool-down off DDF-HO's last checkpoint (the
@@ -115,7 +115,7 @@ def _steps_done(run: Path) -> int:
 
 def _eval_dir(run: Path, name: str = "eval-test") -> Path:
     """Report folder of an evaluation of the run's current last.pt: named by its step, so
-    a run trained further (a larger --steps) is evaluated again, never reported stale."""
+    a run trained further (a larger --samples) is evaluated again, never reported stale."""
     return run / f"{name}-step{_steps_done(run)}"
 
 
@@ -243,6 +243,20 @@ def _warm_start_source(data_command: str) -> Path | None:
     return SHIPPED if same_data and "default_model.py" in info.get("recipe", "") else None
 
 
+def _budget_steps(run: Path, samples: int, batch: int, init: Path | None = None) -> int:
+    """The run's step at which its model has seen ``samples`` training samples, counting those
+    its warm start had seen (recorded in the run's checkpoint, or read from ``init`` for a run
+    about to start from it)."""
+    from ddfho.checkpoint import read_checkpoint, samples_seen
+
+    ck = run / "checkpoints" / "last.pt"
+    if ck.is_file():
+        before = int((read_checkpoint(ck).get("extra") or {}).get("init_samples_seen", 0))
+    else:
+        before = samples_seen(read_checkpoint(init)) if init is not None else 0
+    return max(0, -(-(samples - before) // batch))
+
+
 def _train_cmd(cfg: str, data: Path, run: Path, steps: int, sets: list[str], init: Path | None = None) -> list[str]:
     done = _steps_done(run)
     cmd = [*DDFHO, "train", "--config", cfg, "--data", str(data), "--out", str(run), "--max-steps", str(steps),
@@ -264,8 +278,9 @@ def main(argv=None) -> int:
                         "visibility checks, so 8,016 tries give at least 8,000 samples")
     p.add_argument("--runs", default="runs")
     p.add_argument("--machine", default="2-core CPU VM, no GPU", help="recorded in the exported model")
-    p.add_argument("--steps", type=int, default=28000,
-                   help="training steps of DDF-HO and of the SDF baseline (the same budget; 28,000 x batch 8 = 224K samples)")
+    p.add_argument("--samples", type=int, default=224000,
+                   help="training budget of DDF-HO and of the SDF baseline, the same for both: samples seen, counting "
+                        "those of a warm start (224K = 28,000 steps of batch 8 from scratch)")
     p.add_argument("--cool-steps", type=int, default=400,
                    help="steps of the cool-down branch (learning rate linearly to 0) off DDF-HO's last checkpoint")
     p.add_argument("--ablation-steps", type=int, default=7000, help="steps of each ablation (5x the old default's samples)")
@@ -313,15 +328,19 @@ def main(argv=None) -> int:
         if "rays" in stages:  # the near-miss and test-like kinds configs/cpu.yaml trains on
             _run([*DDFHO, "rays", str(data), "--split", "train", "--split", "val", "--quiet"], log, "rays")
         trains = []
+        from ddfho.config import load_config
+
+        batch = int(load_config(cfg).train.batch_size)
         for kind, sets in methods.items():
             run = runs / f"long-{kind}"
-            if f"train-{kind}" in stages and _steps_done(run) < args.steps:
-                init = _warm_start_source(data_command) if kind == "ddf" and not _steps_done(run) else None
+            init = _warm_start_source(data_command) if kind == "ddf" and not _steps_done(run) else None
+            steps = _budget_steps(run, args.samples, batch, init)
+            if f"train-{kind}" in stages and _steps_done(run) < steps:
                 if init is not None:
                     log.setdefault("warm-start", []).append(
                         {"run": str(run), "from": str(init.relative_to(ROOT)),
                          "why": f"{run} had no checkpoint; the shipped model was exported by this recipe from the same data"})
-                trains.append((_train_cmd(cfg, data, run, args.steps, sets, init), f"train-{kind}"))
+                trains.append((_train_cmd(cfg, data, run, steps, sets, init), f"train-{kind}"))
         if trains:
             _run_together(trains, log)
         cool = _cool_run(ddf)
@@ -421,11 +440,11 @@ def main(argv=None) -> int:
                 rendered = {s: len(read_split(data, s)) for s in ("train", "val", "test")}
                 _run([*DDFHO, "model", "export", "--checkpoint", str(chosen), "-o", str(SHIPPED),
                       "--info", f"command=ddfho train --config configs/cpu.yaml --data {data_arg} --out runs/long-ddf "
-                                f"--max-steps {args.steps}",
+                                f"--max-steps {steps}",
                       "--info", f"data={data_command}",
                       "--info", f"samples_seen={seen}",
                       "--info", "rendered=" + ", ".join(f"{n} {s}" for s, n in rendered.items()),
-                      "--info", f"recipe=bench/default_model.py --steps {args.steps}",
+                      "--info", f"recipe=bench/default_model.py --samples {args.samples}",
                       *_cooldown_info(ddf, chosen, lim),
                       "--info", f"machine={args.machine}"], log, "export")
                 verdict["exported"] = True
