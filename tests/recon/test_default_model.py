@@ -20,8 +20,9 @@ from ddfho.examples import example, list_examples
 from ddfho.metrics import evaluate_points, sample_surface
 
 SHIPPED_EXAMPLES = ["bottle", "camera", "can", "knife"]
-#: Draft-quality mesh F@10mm of the shipped model (134,856 samples seen in the long run,
-#: 2026-12-23), Poisson meshing: bottle 0.73, camera 0.58, can 0.88, knife 0.57 (mean 0.69); the
+#: Draft-quality mesh F@10mm of the shipped model (224,000 samples seen in the long run,
+#: 2026-12-24), Poisson meshing: bottle 0.72, camera 0.60, can 0.87, knife 0.56 (mean 0.69; the
+#: models of 163,352 and 134,856 samples seen score the same mean on these four); the
 #: model of 94,672 samples seen: 0.65, 0.58, 0.86, 0.46 (mean 0.64, below the mean bound); the
 #: step-6,600 model: 0.64, 0.52, 0.90, 0.44; the step-4,400 model: 0.64, 0.51, 0.88, 0.48; the
 #: first default model (step 1,400, its depth fusion) scored 0.22, 0.31, 0.63, 0.09 (mean
