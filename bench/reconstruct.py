@@ -31,7 +31,7 @@ import torch
 def main() -> None:
     from ddfho.checkpoint import load_model
     from ddfho.config import load_config
-    from ddfho.data.factory import build_dataset
+    from ddfho.data.factory import build_dataset, scoring_config
     from ddfho.errors import DdfhoError
     from ddfho.model.factory import build_model, count_parameters
     from ddfho.recon.fusion import view_grids
@@ -53,9 +53,10 @@ def main() -> None:
     else:
         cfg = load_config(args.config)
         model = build_model(cfg).eval()
-    ds = build_dataset(args.data, "test", cfg, train=False)
+    # the stored rays as they are (data.ray_mix unset), as `ddfho evaluate` reads them
+    ds = build_dataset(args.data, "test", scoring_config(cfg), train=False)
     if len(ds) == 0:  # tiny sets may have no test samples
-        ds = build_dataset(args.data, "train", cfg, train=False)
+        ds = build_dataset(args.data, "train", scoring_config(cfg), train=False)
     recs = {m: Reconstructor(model, cfg, quality=args.quality, meshing=m) for m in args.meshing.split(",")}
     stages: dict[str, dict[str, list[float]]] = {m: {} for m in recs}
     extra: dict[str, list] = {f"{what}_{m}": [] for m in recs for what in ("faces", "pen_before", "pen_after")}
