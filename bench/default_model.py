@@ -1,7 +1,8 @@
 """The default model's whole recipe, resumable: render the dataset (8,005 samples), add the training ray
 kinds, train DDF-HO and the SDF baseline on the same data with the same budget,
 calibrate DDF-HO's visibility threshold on val, evaluate both (and DDF-HO under
-hand-pose noise), train and evaluate the ablations, compare, and export DDF-HO as the
+hand-pose noise), train and evaluate the ablations (and the pose-noise A/B: a model of
+the ablations' budget trained with noise on its input pose), compare, and export DDF-HO as the
 shipped default model only when it beats the shipped one on val by ``--export-margin``.
 
     .venv/bin/python bench/default_model.py [--samples 224000] [--quality draft] [--only STAGE ...]
@@ -52,7 +53,11 @@ STAGES = ("data", "rays", "train-ddf", "cool-ddf", "train-sdf", "calibrate-shipp
 SHIPPED = ROOT / "core" / "ddfho" / "models" / "default.pt"
 #: The paper's ablations (its Table 4 rows), each a model trained at the shorter budget.
 ABLATIONS = {"full": [], "no-rfa": ["model.rfa=false"], "no-ihf": ["model.ihf=false"],
-             "no-sym": ["loss.symmetry=false"]}
+             "no-sym": ["loss.symmetry=false"], "train-noise0.1": ["data.pose_noise=0.1"]}
+#: The pose-noise A/B at the ablations' budget: the full model against the one trained with
+#: noise on its input pose, both evaluated under each noise level (the paper's Table 5 sigmas).
+NOISE_AB = ("full", "train-noise0.1")
+NOISE_SIGMAS = ("0.1", "0.5")
 #: The cool-down branch's learning rate: warmed up again, then linearly to 0.
 COOL_SETS = ("train.lr_schedule=linear", "train.warmup_steps=20", "train.lr_final=0")
 #: One shipped example per category: the first test-split sample whose object is at
@@ -395,6 +400,12 @@ def main(argv=None) -> int:
                     "--split", "test", "--quality", args.quality, "--limit", str(args.ablation_limit), "--out",
                     str(_eval_dir(runs / f"abl-{n}")), "--quiet"], f"ablation-eval-{n}")
                   for n in names if not (_eval_dir(runs / f"abl-{n}") / "report.json").is_file()]
+            ev += [([*DDFHO, "evaluate", "--checkpoint", str(_calibrated(runs / f"abl-{n}", alim)), "--data", str(data),
+                     "--split", "test", "--quality", args.quality, "--limit", str(args.ablation_limit), "--pose-noise",
+                     sigma, "--out", str(_eval_dir(runs / f"abl-{n}", f"eval-test-noise{sigma}")), "--quiet"],
+                    f"ablation-eval-{n}-noise{sigma}")
+                   for n in NOISE_AB for sigma in NOISE_SIGMAS
+                   if not (_eval_dir(runs / f"abl-{n}", f"eval-test-noise{sigma}") / "report.json").is_file()]
             for i in range(0, len(ev), k):
                 _run_together(ev[i:i + k], log)
         if "compare" in stages:
@@ -408,6 +419,15 @@ def main(argv=None) -> int:
                 _run([sys.executable, str(ROOT / "bench" / "compare.py"),
                       *[a for n in ABLATIONS for a in ("--report", f"{n} points={_eval_dir(runs / f'abl-{n}')}#DDF-HO (DDF points)")],
                       "--baseline", "full points", "--markdown", str(runs / "ablations.md")], log, "compare-ablations")
+            for sigma in ("0", *NOISE_SIGMAS):
+                name = "eval-test" if sigma == "0" else f"eval-test-noise{sigma}"
+                reports = {n: _eval_dir(runs / f"abl-{n}", name) for n in NOISE_AB}
+                if all((r / "report.json").is_file() for r in reports.values()):
+                    _run([sys.executable, str(ROOT / "bench" / "compare.py"),
+                          *[a for n, r in reports.items() for a in ("--report", f"{n} points={r}#DDF-HO (DDF points)",
+                                                                    "--report", f"{n} mesh={r}")],
+                          "--baseline", f"{NOISE_AB[0]} points", "--markdown", str(runs / f"pose-noise-ab-sigma{sigma}.md")],
+                         log, f"compare-pose-noise-sigma{sigma}")
         if "export" in stages:
             steps = _steps_done(ddf)
             chosen, shipped_cal = _chosen(ddf, lim), _shipped_calibrated(runs, data, lim)
