@@ -51,9 +51,10 @@ DDFHO = [str(Path(sys.executable).parent / "ddfho")]
 STAGES = ("data", "rays", "train-ddf", "cool-ddf", "train-sdf", "calibrate-shipped", "calibrate", "eval-ddf",
           "eval-sdf", "eval-noise", "ablations", "compare", "export", "examples")
 SHIPPED = ROOT / "core" / "ddfho" / "models" / "default.pt"
-#: The paper's ablations (its Table 4 rows), each a model trained at the shorter budget.
-ABLATIONS = {"full": [], "no-rfa": ["model.rfa=false"], "no-ihf": ["model.ihf=false"],
-             "no-sym": ["loss.symmetry=false"], "train-noise0.1": ["data.pose_noise=0.1"]}
+#: The models of the shorter budget, trained in this order: the full one, the pose-noise A/B's
+#: other arm (first, since photos give noisy poses), and the paper's ablations (its Table 4 rows).
+ABLATIONS = {"full": [], "train-noise0.1": ["data.pose_noise=0.1"], "no-rfa": ["model.rfa=false"],
+             "no-ihf": ["model.ihf=false"], "no-sym": ["loss.symmetry=false"]}
 #: The pose-noise A/B at the ablations' budget: the full model against the one trained with
 #: noise on its input pose, both evaluated under each noise level (the paper's Table 5 sigmas).
 NOISE_AB = ("full", "train-noise0.1")
