@@ -231,6 +231,15 @@ def _calibrate_cmd(ckpt: Path, data: Path, out: Path, limit: int) -> list[str]:
             str(limit), "--quality", "draft", "-o", str(out), "--work", str(out.parent / f"work-{out.stem}"), "--quiet"]
 
 
+def _evaluate_cmd(ckpt: Path, data: Path, out: Path, quality: str, limit: int | None = None,
+                  pose_noise: str | None = None) -> list[str]:
+    """``ddfho evaluate`` of ``ckpt`` on the test split of ``data`` into ``out`` (the first
+    ``limit`` samples, the true hand pose perturbed by ``pose_noise`` radians when given)."""
+    return [*DDFHO, "evaluate", "--checkpoint", str(ckpt), "--data", str(data), "--split", "test", "--quality",
+            quality, *(["--limit", str(limit)] if limit else []), *(["--pose-noise", pose_noise] if pose_noise else []),
+            "--out", str(out), "--quiet"]
+
+
 def _without_num(data_command: str) -> list[str]:
     """A ``ddfho synth`` command without its ``--num``: sample k is the same whatever the count,
     so commands that differ only there render the same samples (the larger one more of them)."""
@@ -370,8 +379,7 @@ def main(argv=None) -> int:
             out = _eval_dir(runs / f"long-{kind}")
             ckpt = _chosen(ddf, lim) if kind == "ddf" and f"eval-{kind}" in stages else sdf / "checkpoints" / "last.pt"
             if f"eval-{kind}" in stages and not (out / "report.json").is_file():
-                evals.append(([*DDFHO, "evaluate", "--checkpoint", str(ckpt), "--data", str(data), "--split", "test",
-                               "--quality", args.quality, "--out", str(out), "--quiet"], f"eval-{kind}"))
+                evals.append((_evaluate_cmd(ckpt, data, out, args.quality), f"eval-{kind}"))
         if evals:
             _run_together(evals, log)
         if "eval-noise" in stages:
@@ -379,36 +387,35 @@ def main(argv=None) -> int:
             for sigma in ("0.1", "0.5"):
                 out = _eval_dir(ddf, f"eval-test-noise{sigma}")
                 if not (out / "report.json").is_file():
-                    noisy.append(([*DDFHO, "evaluate", "--checkpoint", str(_chosen(ddf, lim)), "--data", str(data),
-                                   "--split", "test", "--quality", args.quality, "--pose-noise", sigma,
-                                   "--limit", str(args.noise_limit), "--out", str(out), "--quiet"], "eval-noise"))
+                    noisy.append((_evaluate_cmd(_chosen(ddf, lim), data, out, args.quality, args.noise_limit, sigma),
+                                  "eval-noise"))
             if noisy:
                 _run_together(noisy, log)
         if "ablations" in stages:
-            names = list(ABLATIONS)
+            # each group is trained, calibrated and evaluated before the next trains, so the
+            # first models' figures (the pose-noise A/B) do not wait for the last ones' training
+            names, alim = list(ABLATIONS), lim // 2
             for i in range(0, len(names), k):
+                group = names[i:i + k]
                 pair = [(_train_cmd(cfg, data, runs / f"abl-{n}", args.ablation_steps, ABLATIONS[n]), f"ablation-{n}")
-                        for n in names[i:i + k] if _steps_done(runs / f"abl-{n}") < args.ablation_steps]
+                        for n in group if _steps_done(runs / f"abl-{n}") < args.ablation_steps]
                 if pair:
                     _run_together(pair, log)
-            alim = lim // 2
-            cals = [(_calibrate_cmd(runs / f"abl-{n}" / "checkpoints" / "last.pt", data,
-                                    _calibrated(runs / f"abl-{n}", alim), alim), f"ablation-calibrate-{n}")
-                    for n in names if not _calibrated(runs / f"abl-{n}", alim).is_file()]
-            for i in range(0, len(cals), k):
-                _run_together(cals[i:i + k], log)
-            ev = [([*DDFHO, "evaluate", "--checkpoint", str(_calibrated(runs / f"abl-{n}", alim)), "--data", str(data),
-                    "--split", "test", "--quality", args.quality, "--limit", str(args.ablation_limit), "--out",
-                    str(_eval_dir(runs / f"abl-{n}")), "--quiet"], f"ablation-eval-{n}")
-                  for n in names if not (_eval_dir(runs / f"abl-{n}") / "report.json").is_file()]
-            ev += [([*DDFHO, "evaluate", "--checkpoint", str(_calibrated(runs / f"abl-{n}", alim)), "--data", str(data),
-                     "--split", "test", "--quality", args.quality, "--limit", str(args.ablation_limit), "--pose-noise",
-                     sigma, "--out", str(_eval_dir(runs / f"abl-{n}", f"eval-test-noise{sigma}")), "--quiet"],
-                    f"ablation-eval-{n}-noise{sigma}")
-                   for n in NOISE_AB for sigma in NOISE_SIGMAS
-                   if not (_eval_dir(runs / f"abl-{n}", f"eval-test-noise{sigma}") / "report.json").is_file()]
-            for i in range(0, len(ev), k):
-                _run_together(ev[i:i + k], log)
+                cals = [(_calibrate_cmd(runs / f"abl-{n}" / "checkpoints" / "last.pt", data,
+                                        _calibrated(runs / f"abl-{n}", alim), alim), f"ablation-calibrate-{n}")
+                        for n in group if not _calibrated(runs / f"abl-{n}", alim).is_file()]
+                if cals:
+                    _run_together(cals, log)
+                ev = []
+                for n in group:
+                    for sigma in (None, *(NOISE_SIGMAS if n in NOISE_AB else ())):
+                        out = _eval_dir(runs / f"abl-{n}", f"eval-test-noise{sigma}" if sigma else "eval-test")
+                        if not (out / "report.json").is_file():
+                            ev.append((_evaluate_cmd(_calibrated(runs / f"abl-{n}", alim), data, out, args.quality,
+                                                     args.ablation_limit, sigma),
+                                       f"ablation-eval-{n}" + (f"-noise{sigma}" if sigma else "")))
+                for j in range(0, len(ev), k):
+                    _run_together(ev[j:j + k], log)
         if "compare" in stages:
             ddf_eval = _eval_dir(ddf)
             _run([sys.executable, str(ROOT / "bench" / "compare.py"),

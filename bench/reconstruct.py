@@ -53,10 +53,10 @@ def main() -> None:
     else:
         cfg = load_config(args.config)
         model = build_model(cfg).eval()
-    # the stored rays as they are (data.ray_mix unset), as `ddfho evaluate` reads them
-    ds = build_dataset(args.data, "test", scoring_config(cfg), train=False)
+    read_cfg = scoring_config(cfg)  # the stored rays as they are (data.ray_mix unset), as `ddfho evaluate` reads them
+    ds = build_dataset(args.data, "test", read_cfg, train=False)
     if len(ds) == 0:  # tiny sets may have no test samples
-        ds = build_dataset(args.data, "train", scoring_config(cfg), train=False)
+        ds = build_dataset(args.data, "train", read_cfg, train=False)
     recs = {m: Reconstructor(model, cfg, quality=args.quality, meshing=m) for m in args.meshing.split(",")}
     stages: dict[str, dict[str, list[float]]] = {m: {} for m in recs}
     extra: dict[str, list] = {f"{what}_{m}": [] for m in recs for what in ("faces", "pen_before", "pen_after")}
