@@ -43,6 +43,10 @@ VARIANTS = {
     "poisson-r96-s1.5": {"method": "poisson", "resolution": 96, "smooth_sigma": 1.5},
     "poisson-r128": {"method": "poisson", "resolution": 128},
     "poisson-r128-f20k": {"method": "poisson", "resolution": 128, "max_faces": 20000},
+    # the Poisson mesh smoothed afterwards by Taubin's volume-keeping filter (trimesh), N passes
+    "poisson-taubin5": {"method": "poisson", "taubin": 5},
+    "poisson-taubin10": {"method": "poisson", "taubin": 10},
+    "poisson-taubin20": {"method": "poisson", "taubin": 20},
     # screened Poisson (Kazhdan and Hoppe 2013) of the same oriented hits, by pymeshlab
     # (not a dependency: PYTHONPATH=DIR after `pip install --target DIR pymeshlab`)
     "screened-d6": {"method": "screened", "depth": 6},
@@ -74,6 +78,17 @@ def screened_poisson(grids, vis, dist, threshold, max_faces=None, depth=7, point
     m = ms.current_mesh()
     return SurfaceMesh(m.vertex_matrix().astype(np.float64), m.face_matrix().astype(np.int64),
                        m.vertex_normal_matrix().astype(np.float64))
+
+
+def _taubin(mesh, iterations: int):
+    """``mesh`` (SurfaceMesh) after ``iterations`` passes of Taubin smoothing (lambda 0.5, nu -0.53)."""
+    import trimesh
+
+    from ddfho.recon.meshing import SurfaceMesh
+
+    tm = trimesh.Trimesh(mesh.vertices.copy(), mesh.faces, process=False)
+    trimesh.smoothing.filter_taubin(tm, lamb=0.5, nu=-0.53, iterations=int(iterations))
+    return SurfaceMesh(np.asarray(tm.vertices, dtype=np.float64), mesh.faces, np.asarray(tm.vertex_normals))
 
 
 def _cache(args) -> int:
@@ -144,6 +159,7 @@ def _score_one(z, meta, kwargs):
     on_points = evaluate_points(p, gt)
     kwargs = dict(kwargs)
     method = kwargs.pop("method", "fusion")
+    taubin = kwargs.pop("taubin", 0)
     if method == "screened":
         mesh_fn = screened_poisson
         args = {"threshold": meta["points_threshold"], "max_faces": meta["max_faces"], **kwargs}
@@ -159,6 +175,8 @@ def _score_one(z, meta, kwargs):
     start = time.perf_counter()
     try:
         mesh = mesh_fn(grids, vis, dist, **args)
+        if taubin:
+            mesh = _taubin(mesh, taubin)
     except DdfhoError:
         return on_points, evaluate_points(np.zeros((0, 3)), gt), None, 0, 0, time.perf_counter() - start
     seconds = time.perf_counter() - start
