@@ -6,6 +6,7 @@ the ablations' budget trained with noise on its input pose), compare, and export
 shipped default model only when it beats the shipped one on val by ``--export-margin``.
 
     .venv/bin/python bench/default_model.py [--samples 224000] [--quality draft] [--only STAGE ...]
+    .venv/bin/python bench/default_model.py --status     # where each stage stands; starts nothing
 
 Every stage is a ddfho command that resumes when rerun, so running this again (in a
 later session) goes on where the last run stopped; finished stages are skipped. The
@@ -285,6 +286,51 @@ def _train_cmd(cfg: str, data: Path, run: Path, steps: int, sets: list[str], ini
     return cmd
 
 
+def _progress(run: Path, target: int) -> str:
+    """One line on a training run: its step of ``target``, its last validation losses, and
+    the seconds a step of its latest sitting with the hours left at that rate."""
+    import csv
+
+    step = _steps_done(run)
+    if not step:
+        return f"{run.name}: not started (0 of {target} steps)"
+    rows = list(csv.DictReader((run / "metrics.csv").open())) if (run / "metrics.csv").is_file() else []
+    val = {r["split"]: r for r in rows if r["split"] in ("val", "val_ema")}
+    losses = ", ".join(f"{name} {float(val[split]['loss']):.4f} at {val[split]['step']}"
+                       for name, split in (("val", "val"), ("weight average", "val_ema")) if split in val)
+    # a sitting's seconds count up from its start: the rate is taken within the last one
+    train = [(int(r["step"]), float(r["seconds"])) for r in rows if r["split"] == "train" and r["seconds"]]
+    recent = train[-1:]
+    for row in reversed(train[:-1]):
+        if row[1] >= recent[0][1] or len(recent) > 200:
+            break
+        recent.insert(0, row)
+    rate = (recent[-1][1] - recent[0][1]) / (recent[-1][0] - recent[0][0]) if len(recent) > 1 else None
+    left = max(0, target - step)
+    pace = f", {rate:.2f} s a step lately: {left * rate / 3600:.1f} h left" if rate and left else ""
+    return f"{run.name}: step {step} of {target}" + (f" ({losses})" if losses else "") + pace
+
+
+def _status(runs: Path, batch: int, samples: int, ablation_steps: int, data_command: str) -> None:
+    """Print where every stage of the recipe stands (reads runs/ only; starts nothing)."""
+    ddf = runs / "long-ddf"
+    init = _warm_start_source(data_command) if not _steps_done(ddf) else None
+    for kind in ("ddf", "sdf"):
+        run = runs / f"long-{kind}"
+        print(_progress(run, _budget_steps(run, samples, batch, init if kind == "ddf" else None)))
+        out = _eval_dir(run)
+        print(f"  test evaluation of step {_steps_done(run)}: {'done' if (out / 'report.json').is_file() else 'not yet'}")
+    for n in ABLATIONS:
+        run = runs / f"abl-{n}"
+        print(_progress(run, ablation_steps))
+        done = [d.name for d in sorted(run.glob("eval-test*-step*")) if (d / "report.json").is_file()]
+        cals = [c.name for c in sorted((run / "checkpoints").glob("calibrated-*.pt"))] if run.is_dir() else []
+        print(f"  calibrated: {', '.join(cals) or 'not yet'}; evaluations: {', '.join(done) or 'none yet'}")
+    tables = [t.name for t in (runs / "compare.md", runs / "ablations.md", *sorted(runs.glob("pose-noise-ab-sigma*.md")))
+              if t.is_file()]
+    print(f"comparison tables: {', '.join(tables) or 'none yet'}")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", default="data/synth8k")
@@ -312,8 +358,16 @@ def main(argv=None) -> int:
                         "(1 when another training holds one of the 2 cores)")
     p.add_argument("--rendered-so-far", action="store_true",
                    help="work on a frozen view DATA-v of the samples rendered so far (the render runs beside)")
+    p.add_argument("--status", action="store_true",
+                   help="print where every stage stands (steps, rates, hours left, evaluations, tables) and exit")
     args = p.parse_args(argv)
     data, runs = ROOT / args.data, ROOT / args.runs
+    if args.status:
+        from ddfho.config import load_config
+
+        _status(runs, int(load_config(str(ROOT / "configs" / "cpu.yaml")).train.batch_size), args.samples,
+                args.ablation_steps, f"ddfho synth --out {args.data} --num {args.num} --seed 0")
+        return 0
     data_arg = args.data  # the folder the trainings read, as the exported model records it
     runs.mkdir(parents=True, exist_ok=True)
     record = runs / "recipe.json"
