@@ -17,7 +17,9 @@ examples. Trainings run two side by side, one torch thread each, and so do evalu
 (``--side-by-side 1`` runs the calibrations, ablations and evaluations one at a time,
 beside a training still going). DDF-HO is calibrated, evaluated and exported with its
 raw weights or its weight average (configs/cpu.yaml keeps one), whichever scores higher
-on val. The learning rate of configs/cpu.yaml is constant, so a larger ``--samples``
+on val (points F@5mm at the calibrated threshold); the SDF baseline is evaluated with its
+own raw weights or weight average, whichever meshes to the higher F@5mm on the same val
+samples, so neither method gets a choice the other lacks. The learning rate of configs/cpu.yaml is constant, so a larger ``--samples``
 resumes both trainings.
 
 The cool-ddf stage branches a cool-down off DDF-HO's last checkpoint (the
@@ -190,6 +192,22 @@ def _chosen(run: Path, limit: int) -> Path:
     return max(found, key=_val_f5)
 
 
+def _sdf_chosen(run: Path, data: Path, limit: int, quality: str, log: dict, k: int) -> Path:
+    """The SDF run's last.pt or its weight average, whichever meshes to the higher F@5mm on the
+    first ``limit`` val samples (DDF-HO's candidates are chosen on the same samples); the
+    candidates are evaluated on val first where that is not done yet, ``k`` at a time."""
+    found = {w: c for w, c in (("raw", run / "checkpoints" / "last.pt"), ("ema", _ema_checkpoint(run)))
+             if c is not None}
+    outs = {w: _eval_dir(run, f"eval-val{limit}-{w}") for w in found}
+    jobs = [(_evaluate_cmd(c, data, outs[w], quality, limit, split="val"), f"eval-sdf-val-{w}")
+            for w, c in found.items() if not (outs[w] / "report.json").is_file()]
+    for i in range(0, len(jobs), k):
+        _run_together(jobs[i:i + k], log)
+    f5 = {w: json.loads((outs[w] / "report.json").read_text())["summary"]["overall"]["f@5mm"] for w in found}
+    print(f"[eval-sdf] val mesh F@5mm on {limit} samples: " + ", ".join(f"{w} {v:.3f}" for w, v in f5.items()), flush=True)
+    return found[max(f5, key=f5.get)]
+
+
 def _calibrated_indices(checkpoint: Path) -> list[int] | None:
     """The val samples a calibrated checkpoint was scored on (None for calibrations older than the record)."""
     from ddfho.checkpoint import read_checkpoint
@@ -233,10 +251,10 @@ def _calibrate_cmd(ckpt: Path, data: Path, out: Path, limit: int) -> list[str]:
 
 
 def _evaluate_cmd(ckpt: Path, data: Path, out: Path, quality: str, limit: int | None = None,
-                  pose_noise: str | None = None) -> list[str]:
-    """``ddfho evaluate`` of ``ckpt`` on the test split of ``data`` into ``out`` (the first
+                  pose_noise: str | None = None, split: str = "test") -> list[str]:
+    """``ddfho evaluate`` of ``ckpt`` on the ``split`` of ``data`` into ``out`` (the first
     ``limit`` samples, the true hand pose perturbed by ``pose_noise`` radians when given)."""
-    return [*DDFHO, "evaluate", "--checkpoint", str(ckpt), "--data", str(data), "--split", "test", "--quality",
+    return [*DDFHO, "evaluate", "--checkpoint", str(ckpt), "--data", str(data), "--split", split, "--quality",
             quality, *(["--limit", str(limit)] if limit else []), *(["--pose-noise", pose_noise] if pose_noise else []),
             "--out", str(out), "--quiet"]
 
@@ -431,8 +449,9 @@ def main(argv=None) -> int:
         evals = []  # named after the checkpoints the trainings just left
         for kind in ("ddf", "sdf"):
             out = _eval_dir(runs / f"long-{kind}")
-            ckpt = _chosen(ddf, lim) if kind == "ddf" and f"eval-{kind}" in stages else sdf / "checkpoints" / "last.pt"
             if f"eval-{kind}" in stages and not (out / "report.json").is_file():
+                # each method's raw weights or weight average, whichever scores higher on val
+                ckpt = _chosen(ddf, lim) if kind == "ddf" else _sdf_chosen(sdf, data, lim, args.quality, log, k)
                 evals.append((_evaluate_cmd(ckpt, data, out, args.quality), f"eval-{kind}"))
         if evals:
             _run_together(evals, log)
