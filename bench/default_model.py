@@ -19,8 +19,8 @@ beside a training still going). DDF-HO is calibrated, evaluated and exported wit
 raw weights or its weight average (configs/cpu.yaml keeps one), whichever scores higher
 on val (points F@5mm at the calibrated threshold); the SDF baseline is evaluated with its
 own raw weights or weight average, whichever meshes to the higher F@5mm on the same val
-samples, so neither method gets a choice the other lacks. The learning rate of configs/cpu.yaml is constant, so a larger ``--samples``
-resumes both trainings.
+samples, so neither method gets a choice the other lacks. The learning rate of
+configs/cpu.yaml is constant, so a larger ``--samples`` resumes both trainings.
 
 The cool-ddf stage branches a cool-down off DDF-HO's last checkpoint (the
 warmup-stable-decay recipe): ``--cool-steps`` more steps on the same data with the
@@ -380,11 +380,12 @@ def main(argv=None) -> int:
                    help="print where every stage stands (steps, rates, hours left, evaluations, tables) and exit")
     args = p.parse_args(argv)
     data, runs = ROOT / args.data, ROOT / args.runs
+    cfg = str(ROOT / "configs" / "cpu.yaml")
+    data_command = f"ddfho synth --out {args.data} --num {args.num} --seed 0"
     if args.status:
         from ddfho.config import load_config
 
-        _status(runs, int(load_config(str(ROOT / "configs" / "cpu.yaml")).train.batch_size), args.samples,
-                args.ablation_steps, f"ddfho synth --out {args.data} --num {args.num} --seed 0")
+        _status(runs, int(load_config(cfg).train.batch_size), args.samples, args.ablation_steps, data_command)
         return 0
     data_arg = args.data  # the folder the trainings read, as the exported model records it
     runs.mkdir(parents=True, exist_ok=True)
@@ -394,8 +395,6 @@ def main(argv=None) -> int:
     if args.side_by_side < 1:
         raise SystemExit(f"--side-by-side must be at least 1, got {args.side_by_side}")
     k = args.side_by_side
-    cfg = str(ROOT / "configs" / "cpu.yaml")
-    data_command = f"ddfho synth --out {args.data} --num {args.num} --seed 0"
     methods = {"ddf": [], "sdf": ["model.kind=sdf"]}
     ddf, sdf = runs / "long-ddf", runs / "long-sdf"
     try:
