@@ -489,12 +489,18 @@ def main(argv=None) -> int:
                 for j in range(0, len(ev), k):
                     _run_together(ev[j:j + k], log)
         if "compare" in stages:
-            ddf_eval = _eval_dir(ddf)
-            _run([sys.executable, str(ROOT / "bench" / "compare.py"),
-                  "--report", f"DDF-HO points={ddf_eval}#DDF-HO (DDF points)", "--report", f"DDF-HO mesh={ddf_eval}",
-                  "--report", f"SDF baseline={_eval_dir(sdf)}", "--baseline", "SDF baseline",
-                  "--markdown", str(runs / "compare.md"),
-                  "-o", str(ROOT / "docs" / "images" / "ddf_vs_sdf.png")], log, "compare")
+            # each table is made once all its reports exist, so the early ones (the pose-noise
+            # A/B) do not wait for the SDF baseline's last step
+            ddf_eval, sdf_eval = _eval_dir(ddf), _eval_dir(sdf)
+            missing = [str(r) for r in (ddf_eval, sdf_eval) if not (r / "report.json").is_file()]
+            if missing:
+                print(f"[compare] DDF-HO against the SDF baseline waits for {', '.join(missing)}", flush=True)
+            else:
+                _run([sys.executable, str(ROOT / "bench" / "compare.py"),
+                      "--report", f"DDF-HO points={ddf_eval}#DDF-HO (DDF points)", "--report", f"DDF-HO mesh={ddf_eval}",
+                      "--report", f"SDF baseline={sdf_eval}", "--baseline", "SDF baseline",
+                      "--markdown", str(runs / "compare.md"),
+                      "-o", str(ROOT / "docs" / "images" / "ddf_vs_sdf.png")], log, "compare")
             if all((_eval_dir(runs / f"abl-{n}") / "report.json").is_file() for n in ABLATIONS):
                 _run([sys.executable, str(ROOT / "bench" / "compare.py"),
                       *[a for n in ABLATIONS for a in ("--report", f"{n} points={_eval_dir(runs / f'abl-{n}')}#DDF-HO (DDF points)")],
@@ -502,7 +508,10 @@ def main(argv=None) -> int:
             for sigma in ("0", *NOISE_SIGMAS):
                 name = "eval-test" if sigma == "0" else f"eval-test-noise{sigma}"
                 reports = {n: _eval_dir(runs / f"abl-{n}", name) for n in NOISE_AB}
-                if all((r / "report.json").is_file() for r in reports.values()):
+                waiting = [str(r) for r in reports.values() if not (r / "report.json").is_file()]
+                if waiting:
+                    print(f"[compare] the pose-noise A/B at sigma {sigma} waits for {', '.join(waiting)}", flush=True)
+                else:
                     _run([sys.executable, str(ROOT / "bench" / "compare.py"),
                           *[a for n, r in reports.items() for a in ("--report", f"{n} points={r}#DDF-HO (DDF points)",
                                                                     "--report", f"{n} mesh={r}")],
