@@ -13,7 +13,7 @@ later session) goes on where the last run stopped; finished stages are skipped. 
 commands are printed as they run and recorded in RUNS/recipe.json for
 docs/BENCHMARKS.md. Stages: data, rays, train-ddf, cool-ddf, train-sdf,
 calibrate-shipped, calibrate, eval-ddf, eval-sdf, eval-noise, ablations, compare, export,
-examples. Trainings run two side by side, one torch thread each, and so do evaluations
+snapshot-sdf, examples. Trainings run two side by side, one torch thread each, and so do evaluations
 (``--side-by-side 1`` runs the calibrations, ablations and evaluations one at a time,
 beside a training still going). DDF-HO is calibrated, evaluated and exported with its
 raw weights or its weight average (configs/cpu.yaml keeps one), whichever scores higher
@@ -30,7 +30,12 @@ The cooled weights are a third export candidate beside the raw weights and the a
 
 When ``runs/`` was lost but ``data/`` is re-rendered (bit-identical), the DDF-HO run
 starts again from the shipped model's weights (``ddfho train --init``) if that model
-was exported by this recipe from the same data command; RUNS/recipe.json says so.
+was exported by this recipe from the same data command; RUNS/recipe.json says so. The
+SDF baseline does the same from ``core/ddfho/models/sdf_baseline.pt``, which the
+snapshot-sdf stage writes from its run (its raw weights while it trains: run that stage
+before a session ends and commit the file; its chosen weights once it reached its budget).
+A method whose run folder is gone while its shipped model has seen the budget is
+evaluated from the shipped file.
 
 With ``--rendered-so-far`` the recipe trains while the dataset is still being rendered
 (``ddfho synth --out DATA ...`` run beside it by hand): the data stage freezes a view
@@ -52,12 +57,19 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 DDFHO = [str(Path(sys.executable).parent / "ddfho")]
 STAGES = ("data", "rays", "train-ddf", "cool-ddf", "train-sdf", "calibrate-shipped", "calibrate", "eval-ddf",
-          "eval-sdf", "eval-noise", "ablations", "compare", "export", "examples")
+          "eval-sdf", "eval-noise", "ablations", "compare", "export", "snapshot-sdf", "examples")
 SHIPPED = ROOT / "core" / "ddfho" / "models" / "default.pt"
-#: The models of the shorter budget, trained in this order: the full one, the pose-noise A/B's
-#: other arm (first, since photos give noisy poses), and the paper's ablations (its Table 4 rows).
-ABLATIONS = {"full": [], "train-noise0.1": ["data.pose_noise=0.1"], "no-rfa": ["model.rfa=false"],
-             "no-ihf": ["model.ihf=false"], "no-sym": ["loss.symmetry=false"]}
+#: The SDF baseline's shipped weights: its run's raw weights while it trains (what a lost
+#: ``runs/long-sdf`` warm-starts from), the evaluated weights once it reached its budget.
+SDF_SHIPPED = ROOT / "core" / "ddfho" / "models" / "sdf_baseline.pt"
+SHIPPED_MODELS = {"ddf": SHIPPED, "sdf": SDF_SHIPPED}
+#: The models of the shorter budget, trained in this order: the full one, the paper's ablations
+#: (its Table 4 rows), and the pose-noise A/B's other arm (last: its A/B was done on the runs of
+#: 2026-12-24 that were lost with runs/, docs/BENCHMARKS.md "eighteenth sitting").
+ABLATIONS = {"full": [], "no-rfa": ["model.rfa=false"], "no-ihf": ["model.ihf=false"],
+             "no-sym": ["loss.symmetry=false"], "train-noise0.1": ["data.pose_noise=0.1"]}
+#: The rows of the ablation table (the paper's Table 4), the first its baseline.
+PAPER_ABLATIONS = ("full", "no-rfa", "no-ihf", "no-sym")
 #: The pose-noise A/B at the ablations' budget: the full model against the one trained with
 #: noise on its input pose, both evaluated under each noise level (the paper's Table 5 sigmas).
 NOISE_AB = ("full", "train-noise0.1")
@@ -88,6 +100,26 @@ def export_examples(data: Path) -> list[str]:
 
 def _run(cmd: list[str], log: dict, stage: str) -> None:
     _run_together([(cmd, stage)], log)
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the repository when it lies in it (as records show paths)."""
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
+def _compare_table(title: str, reports: dict[str, tuple[Path, str | None]], baseline: str, markdown: Path,
+                   log: dict, stage: str, extra: list[str] = ()) -> None:
+    """``bench/compare.py`` of ``reports`` (name -> (report folder, the method inside it or None
+    for its mesh)) into ``markdown``, with paired differences against the report ``baseline``;
+    when a report is missing, say which and make nothing (the table comes on a later run)."""
+    waiting = sorted({str(folder) for folder, _ in reports.values() if not (folder / "report.json").is_file()})
+    if waiting:
+        print(f"[compare] {title} waits for {', '.join(waiting)}", flush=True)
+        return
+    args = [a for name, (folder, method) in reports.items()
+            for a in ("--report", f"{name}={folder}" + (f"#{method}" if method else ""))]
+    _run([sys.executable, str(ROOT / "bench" / "compare.py"), *args, "--baseline", baseline,
+          "--markdown", str(markdown), *extra], log, stage)
 
 
 def _run_together(jobs: list[tuple[list[str], str]], log: dict) -> None:
@@ -203,9 +235,69 @@ def _sdf_chosen(run: Path, data: Path, limit: int, quality: str, log: dict, k: i
             for w, c in found.items() if not (outs[w] / "report.json").is_file()]
     for i in range(0, len(jobs), k):
         _run_together(jobs[i:i + k], log)
-    f5 = {w: json.loads((outs[w] / "report.json").read_text())["summary"]["overall"]["f@5mm"] for w in found}
+    f5 = _sdf_val_f5(run, limit, found)
     print(f"[eval-sdf] val mesh F@5mm on {limit} samples: " + ", ".join(f"{w} {v:.3f}" for w, v in f5.items()), flush=True)
     return found[max(f5, key=f5.get)]
+
+
+def _sdf_val_f5(run: Path, limit: int, weights=("raw", "ema")) -> dict[str, float] | None:
+    """Val mesh F@5mm of the SDF run's candidate ``weights`` (None while an evaluation is missing)."""
+    outs = {w: _eval_dir(run, f"eval-val{limit}-{w}") / "report.json" for w in weights}
+    if not all(o.is_file() for o in outs.values()):
+        return None
+    return {w: json.loads(o.read_text())["summary"]["overall"]["f@5mm"] for w, o in outs.items()}
+
+
+def _snapshot_sdf(run: Path, data: Path, data_arg: str, data_command: str, samples: int, machine: str,
+                  limit: int, log: dict) -> None:
+    """Export the SDF baseline to ``SDF_SHIPPED`` (float16) when its run has seen more samples than
+    the file has: the raw weights while it trains, so that a lost ``runs/`` warm-starts from them
+    (the optimiser state is lost, the weight average starts again); once the run reached its budget
+    and its two val evaluations exist, the weights the eval-sdf stage chooses, marked final. The
+    record sums the training time of the runs the file's weights went through."""
+    from ddfho.checkpoint import read_checkpoint, samples_seen
+    from ddfho.data.sample_format import read_split
+    from ddfho.train import training_time
+
+    last = run / "checkpoints" / "last.pt"
+    if not last.is_file():
+        print(f"[snapshot-sdf] nothing to export: {run} has no checkpoint", flush=True)
+        return
+    ck = read_checkpoint(last)
+    seen, init_seen = samples_seen(ck), int(ck["extra"].get("init_samples_seen", 0))
+    src, weights, final = last, "raw", False
+    f5 = _sdf_val_f5(run, limit) if seen >= samples else None
+    if f5 is not None:
+        final = True
+        if f5["ema"] > f5["raw"]:
+            src, weights = _ema_checkpoint(run), "ema"
+    elif seen >= samples:
+        print(f"[snapshot-sdf] {run} reached its budget; the final export waits for the eval-sdf stage", flush=True)
+    old = read_checkpoint(SDF_SHIPPED) if SDF_SHIPPED.is_file() else None
+    old_info = (old or {}).get("extra", {}).get("exported", {})
+    if old is not None and (samples_seen(old), old_info.get("final") == "yes") >= (seen, final):
+        print(f"[snapshot-sdf] {SDF_SHIPPED.relative_to(ROOT)} is up to date ({samples_seen(old):,} samples seen)", flush=True)
+        return
+    # the time of the runs before this one: the old file's total when this run started from it,
+    # its own "before" when it is an earlier snapshot of this same run
+    before_s, before_n = 0.0, 0
+    if old is not None and init_seen and samples_seen(old) == init_seen:
+        before_s, before_n = float(old_info.get("train_seconds", 0)), int(old_info.get("train_sittings", 0))
+    elif old is not None and int(old["extra"].get("init_samples_seen", 0)) == init_seen:
+        before_s, before_n = float(old_info.get("earlier_train_seconds", 0)), int(old_info.get("earlier_train_sittings", 0))
+    run_s, run_n = training_time(run / "metrics.csv", until_step=int(ck["step"])) if (run / "metrics.csv").is_file() else (0.0, 0)
+    rendered = {s: len(read_split(data, s)) for s in ("train", "val", "test")}
+    _run([*DDFHO, "model", "export", "--checkpoint", str(src), "-o", str(SDF_SHIPPED),
+          "--info", f"command=ddfho train --config configs/cpu.yaml --data {data_arg} --out runs/long-sdf "
+                    f"--set model.kind=sdf --max-steps {int(ck['step'])}"
+                    + (f" --init {_shown(Path(ck['extra']['init']))}" if ck["extra"].get("init") else ""),
+          "--info", f"data={data_command}", "--info", f"samples_seen={seen}",
+          "--info", "rendered=" + ", ".join(f"{n} {s}" for s, n in rendered.items()),
+          "--info", f"recipe=bench/default_model.py --samples {samples}",
+          "--info", f"weights={weights}", "--info", f"final={'yes' if final else 'no'}",
+          "--info", f"train_seconds={before_s + run_s:.1f}", "--info", f"train_sittings={before_n + run_n}",
+          "--info", f"earlier_train_seconds={before_s:.1f}", "--info", f"earlier_train_sittings={before_n}",
+          "--info", f"machine={machine}"], log, "snapshot-sdf")
 
 
 def _calibrated_indices(checkpoint: Path) -> list[int] | None:
@@ -266,15 +358,40 @@ def _without_num(data_command: str) -> list[str]:
     return [w for i, w in enumerate(words) if w != "--num" and (i == 0 or words[i - 1] != "--num")]
 
 
-def _warm_start_source(data_command: str) -> Path | None:
-    """The shipped model, if this recipe exported it from the same data (up to the sample count)."""
-    if not SHIPPED.is_file():
+def _warm_start_source(data_command: str, model: Path = SHIPPED) -> Path | None:
+    """The shipped ``model``, if this recipe exported it from the same data (up to the sample count)."""
+    if not model.is_file():
         return None
     from ddfho.checkpoint import read_checkpoint
 
-    info = (read_checkpoint(SHIPPED).get("extra") or {}).get("exported") or {}
+    info = (read_checkpoint(model).get("extra") or {}).get("exported") or {}
     same_data = _without_num(info.get("data", "")) == _without_num(data_command)
-    return SHIPPED if same_data and "default_model.py" in info.get("recipe", "") else None
+    return model if same_data and "default_model.py" in info.get("recipe", "") else None
+
+
+def _shipped_at_budget(kind: str, run: Path, data_command: str, samples: int) -> Path | None:
+    """The method's shipped model when its run folder is gone and that model, exported by this
+    recipe from the same data, has already seen the budget: it is then evaluated itself (DDF-HO's
+    export is calibrated; the SDF baseline's final export holds its chosen weights)."""
+    src = None if _steps_done(run) else _warm_start_source(data_command, SHIPPED_MODELS[kind])
+    if src is None:
+        return None
+    from ddfho.checkpoint import read_checkpoint, samples_seen
+
+    data = read_checkpoint(src)
+    done = samples_seen(data) >= samples and (kind == "ddf" or data["extra"]["exported"].get("final") == "yes")
+    return src if done else None
+
+
+def _test_eval(kind: str, run: Path, data_command: str, samples: int) -> tuple[Path | None, Path]:
+    """(the shipped model to evaluate or None for the run's own chosen weights, the report folder)
+    of a method's test evaluation; a shipped model's folder is named by its content."""
+    shipped = _shipped_at_budget(kind, run, data_command, samples)
+    if shipped is None:
+        return None, _eval_dir(run)
+    import hashlib
+
+    return shipped, run / f"eval-test-shipped-{hashlib.sha256(shipped.read_bytes()).hexdigest()[:10]}"
 
 
 def _budget_steps(run: Path, samples: int, batch: int, init: Path | None = None) -> int:
@@ -331,13 +448,19 @@ def _progress(run: Path, target: int) -> str:
 
 def _status(runs: Path, batch: int, samples: int, ablation_steps: int, data_command: str) -> None:
     """Print where every stage of the recipe stands (reads runs/ only; starts nothing)."""
-    ddf = runs / "long-ddf"
-    init = _warm_start_source(data_command) if not _steps_done(ddf) else None
+    from ddfho.checkpoint import read_checkpoint, samples_seen
+
     for kind in ("ddf", "sdf"):
         run = runs / f"long-{kind}"
-        print(_progress(run, _budget_steps(run, samples, batch, init if kind == "ddf" else None)))
-        out = _eval_dir(run)
-        print(f"  test evaluation of step {_steps_done(run)}: {'done' if (out / 'report.json').is_file() else 'not yet'}")
+        init = _warm_start_source(data_command, SHIPPED_MODELS[kind]) if not _steps_done(run) else None
+        if init is not None:
+            print(f"{run.name}: would warm-start from {init.relative_to(ROOT)} "
+                  f"({samples_seen(read_checkpoint(init)):,} samples seen)")
+        steps = _budget_steps(run, samples, batch, init)
+        print(_progress(run, steps) if steps or _steps_done(run) else f"{run.name}: nothing to train (the budget is met)")
+        shipped, out = _test_eval(kind, run, data_command, samples)
+        what = f"of {shipped.relative_to(ROOT)}" if shipped else f"of step {_steps_done(run)}"
+        print(f"  test evaluation {what}: {'done' if (out / 'report.json').is_file() else 'not yet'}")
     for n in ABLATIONS:
         run = runs / f"abl-{n}"
         print(_progress(run, ablation_steps))
@@ -419,7 +542,7 @@ def main(argv=None) -> int:
         batch = int(load_config(cfg).train.batch_size)
         for kind, sets in methods.items():
             run = runs / f"long-{kind}"
-            init = _warm_start_source(data_command) if kind == "ddf" and not _steps_done(run) else None
+            init = _warm_start_source(data_command, SHIPPED_MODELS[kind]) if not _steps_done(run) else None
             steps = _budget_steps(run, args.samples, batch, init)
             if f"train-{kind}" in stages and _steps_done(run) < steps:
                 if init is not None:
@@ -447,10 +570,10 @@ def main(argv=None) -> int:
                 _run_together(jobs[i:i + k], log)
         evals = []  # named after the checkpoints the trainings just left
         for kind in ("ddf", "sdf"):
-            out = _eval_dir(runs / f"long-{kind}")
+            shipped, out = _test_eval(kind, runs / f"long-{kind}", data_command, args.samples)
             if f"eval-{kind}" in stages and not (out / "report.json").is_file():
                 # each method's raw weights or weight average, whichever scores higher on val
-                ckpt = _chosen(ddf, lim) if kind == "ddf" else _sdf_chosen(sdf, data, lim, args.quality, log, k)
+                ckpt = shipped or (_chosen(ddf, lim) if kind == "ddf" else _sdf_chosen(sdf, data, lim, args.quality, log, k))
                 evals.append((_evaluate_cmd(ckpt, data, out, args.quality), f"eval-{kind}"))
         if evals:
             _run_together(evals, log)
@@ -491,32 +614,23 @@ def main(argv=None) -> int:
         if "compare" in stages:
             # each table is made once all its reports exist, so the early ones (the pose-noise
             # A/B) do not wait for the SDF baseline's last step
-            ddf_eval, sdf_eval = _eval_dir(ddf), _eval_dir(sdf)
-            missing = [str(r) for r in (ddf_eval, sdf_eval) if not (r / "report.json").is_file()]
-            if missing:
-                print(f"[compare] DDF-HO against the SDF baseline waits for {', '.join(missing)}", flush=True)
-            else:
-                _run([sys.executable, str(ROOT / "bench" / "compare.py"),
-                      "--report", f"DDF-HO points={ddf_eval}#DDF-HO (DDF points)", "--report", f"DDF-HO mesh={ddf_eval}",
-                      "--report", f"SDF baseline={sdf_eval}", "--baseline", "SDF baseline",
-                      "--markdown", str(runs / "compare.md"),
-                      "-o", str(ROOT / "docs" / "images" / "ddf_vs_sdf.png")], log, "compare")
-            if all((_eval_dir(runs / f"abl-{n}") / "report.json").is_file() for n in ABLATIONS):
-                _run([sys.executable, str(ROOT / "bench" / "compare.py"),
-                      *[a for n in ABLATIONS for a in ("--report", f"{n} points={_eval_dir(runs / f'abl-{n}')}#DDF-HO (DDF points)")],
-                      "--baseline", "full points", "--markdown", str(runs / "ablations.md")], log, "compare-ablations")
+            ddf_eval = _test_eval("ddf", ddf, data_command, args.samples)[1]
+            sdf_eval = _test_eval("sdf", sdf, data_command, args.samples)[1]
+            _compare_table("DDF-HO against the SDF baseline", {
+                "DDF-HO points": (ddf_eval, "DDF-HO (DDF points)"), "DDF-HO mesh": (ddf_eval, None),
+                "SDF baseline": (sdf_eval, None)}, "SDF baseline", runs / "compare.md", log, "compare",
+                ["-o", str(ROOT / "docs" / "images" / "ddf_vs_sdf.png")])
+            _compare_table("the ablation table", {f"{n} points": (_eval_dir(runs / f"abl-{n}"), "DDF-HO (DDF points)")
+                                                  for n in PAPER_ABLATIONS}, "full points", runs / "ablations.md", log,
+                           "compare-ablations")
             for sigma in ("0", *NOISE_SIGMAS):
                 name = "eval-test" if sigma == "0" else f"eval-test-noise{sigma}"
-                reports = {n: _eval_dir(runs / f"abl-{n}", name) for n in NOISE_AB}
-                waiting = [str(r) for r in reports.values() if not (r / "report.json").is_file()]
-                if waiting:
-                    print(f"[compare] the pose-noise A/B at sigma {sigma} waits for {', '.join(waiting)}", flush=True)
-                else:
-                    _run([sys.executable, str(ROOT / "bench" / "compare.py"),
-                          *[a for n, r in reports.items() for a in ("--report", f"{n} points={r}#DDF-HO (DDF points)",
-                                                                    "--report", f"{n} mesh={r}")],
-                          "--baseline", f"{NOISE_AB[0]} points", "--markdown", str(runs / f"pose-noise-ab-sigma{sigma}.md")],
-                         log, f"compare-pose-noise-sigma{sigma}")
+                reports = {}
+                for n in NOISE_AB:
+                    out = _eval_dir(runs / f"abl-{n}", name)
+                    reports.update({f"{n} points": (out, "DDF-HO (DDF points)"), f"{n} mesh": (out, None)})
+                _compare_table(f"the pose-noise A/B at sigma {sigma}", reports, f"{NOISE_AB[0]} points",
+                               runs / f"pose-noise-ab-sigma{sigma}.md", log, f"compare-pose-noise-sigma{sigma}")
         if "export" in stages:
             steps = _steps_done(ddf)
             chosen, shipped_cal = _chosen(ddf, lim), _shipped_calibrated(runs, data, lim)
@@ -558,6 +672,8 @@ def main(argv=None) -> int:
                       "--info", f"machine={args.machine}"], log, "export")
                 verdict["exported"] = True
             log.setdefault("export-decision", []).append(verdict)
+        if "snapshot-sdf" in stages:
+            _snapshot_sdf(sdf, data, data_arg, data_command, args.samples, args.machine, lim, log)
         if "examples" in stages:
             log.setdefault("examples", []).extend(export_examples(data))
     finally:

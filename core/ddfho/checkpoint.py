@@ -145,8 +145,9 @@ def samples_seen(data: dict) -> int:
 
 
 def export_model(src: str | Path, dst: str | Path, half: bool = True, info: dict | None = None) -> Path:
-    """Write a checkpoint's model alone, for shipping: no optimiser or RNG state,
-    floating-point weights in float16 when ``half`` (about half the size; they are
+    """Write a checkpoint's model alone, for shipping: no optimiser or RNG state and no
+    weight average (``extra["ema"]``; export a :func:`weight_average_checkpoint` to ship
+    that), floating-point weights in float16 when ``half`` (about half the size; they are
     cast back to float32 on load), and ``info`` (how it was trained) kept in
     ``extra["exported"]`` together with the step, epoch and source file.  Atomic."""
     data = read_checkpoint(src)
@@ -154,7 +155,8 @@ def export_model(src: str | Path, dst: str | Path, half: bool = True, info: dict
     exported = {"source": _shown_path(src), "step": int(data["step"]), "epoch": int(data["epoch"]),
                 "dtype": "float16" if half else "float32", **(info or {})}
     payload = {key: data[key] for key in ("format", "version", "ddfho_version", "config", "step", "epoch")}
-    payload.update(model=weights, extra={**data.get("extra", {}), "exported": exported})
+    extra = {k: v for k, v in (data.get("extra") or {}).items() if k != "ema"}  # a second model: 2x the size
+    payload.update(model=weights, extra={**extra, "exported": exported})
     dst = Path(dst)
     with atomic_path(dst) as tmp:
         torch.save(payload, tmp)

@@ -227,10 +227,13 @@ def test_model_export_ships_half_precision_weights(tmp_path, capsys):
     from tests.fixed_models import fixed_checkpoint
 
     src = fixed_checkpoint(tmp_path / "full.pt")
+    with_average = read_checkpoint(src)  # a training checkpoint also keeps its weight average
+    with_average["extra"]["ema"] = {"weights": {k: v.clone() for k, v in with_average["model"].items()}}
+    torch.save(with_average, src)
     out = tmp_path / "shipped.pt"
     assert main(["model", "export", "--checkpoint", str(src), "-o", str(out), "--info", "command=ddfho train x"]) == 0
     data = read_checkpoint(out)
-    assert "optimizer" not in data and "rng" not in data
+    assert "optimizer" not in data and "rng" not in data and "ema" not in data["extra"]  # the model alone
     assert data["extra"]["exported"]["command"] == "ddfho train x" and data["extra"]["exported"]["dtype"] == "float16"
     assert all(v.dtype == torch.float16 for v in data["model"].values() if v.is_floating_point())
     full, _ = load_model(src)
