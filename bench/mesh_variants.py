@@ -33,6 +33,7 @@ VARIANTS = {
     # Poisson reconstruction of the oriented hits (ddfho.recon.poisson, the default), at the points' threshold
     "poisson": {"method": "poisson"},
     "poisson-global-iso": {"method": "poisson", "local_iso": None},
+    "poisson-no-crossed": {"method": "poisson", "crossed_radius": None},  # every hit facing its viewer (before)
     "poisson-s1.5": {"method": "poisson", "smooth_sigma": 1.5},
     "poisson-t0.5": {"method": "poisson", "threshold": 0.5},
     "poisson-t0.6": {"method": "poisson", "threshold": 0.6},

@@ -13,7 +13,7 @@ from ddfho.errors import DdfhoError
 from ddfho.metrics import sample_surface
 from ddfho.recon.fusion import view_grids
 from ddfho.recon.hygiene import is_closed_manifold
-from ddfho.recon.poisson import mesh_by_poisson, oriented_hits
+from ddfho.recon.poisson import mesh_by_poisson, oriented_hits, resolve_crossed
 from tests.recon.test_recon_fusion import SHAPES, _bowl, _voxel, exact_ddf
 
 
@@ -76,6 +76,50 @@ def test_a_part_only_some_views_see_is_kept():
     d = trimesh.Trimesh(m.vertices, m.faces).nearest.on_surface(on_fin)[1]
     assert np.percentile(d, 75) < 2 * h, np.percentile(d, 75) / h
     assert is_closed_manifold(m.faces)
+
+
+def _crossed_slab():
+    """A phone-like slab (0.6 x 0.4 x 0.03, tilted: thinner than two ray spacings) whose every hit lands on its far side:
+    the points lie on the true surface, but each faces a viewer on the other side (a
+    thin part whose DDF distances overshoot by its thickness)."""
+    gt = trimesh.creation.box((0.6, 0.4, 0.03))
+    gt.apply_transform(trimesh.transformations.euler_matrix(0.4, 0.7, 0.2))
+    grids, vis, dist = exact_ddf(gt)
+    hit = vis > 0.5
+    start = grids.origins[hit] + (dist[hit, None] + 1e-4) * grids.directions[hit]
+    through, chord = RayCaster(gt)(start, grids.directions[hit])  # on to the far side
+    far = dist.copy()
+    far[np.nonzero(hit)[0][through]] += 1e-4 + chord[through]
+    return gt, grids, vis, far
+
+
+def test_a_thin_part_with_crossed_sides_meshes_as_the_part_not_a_balloon():
+    gt, grids, vis, dist = _crossed_slab()
+    points, area, _ = oriented_hits(grids, vis, dist, 0.5)
+    _, _, tri = trimesh.proximity.closest_point(gt, points)
+    facing = np.einsum("ij,ij->i", area, gt.face_normals[tri]) > 0
+    assert facing.mean() < 0.2  # as given: nearly every hit faces into the slab
+    turned_area, turned = resolve_crossed(points, area, grids.spacing)
+    assert np.mean(np.einsum("ij,ij->i", turned_area, gt.face_normals[tri]) > 0) > 0.9
+    assert np.allclose(np.linalg.norm(turned_area, axis=1), np.linalg.norm(area, axis=1))
+    m = mesh_by_poisson(grids, vis, dist, resolution=64, threshold=0.5)
+    tm = trimesh.Trimesh(m.vertices, m.faces, process=False)
+    assert is_closed_manifold(m.faces) and tm.volume > 0
+    h = _voxel(grids, vis, dist, 64)
+    _, d_mesh, _ = trimesh.proximity.closest_point(gt, sample_surface(tm, n=4000, seed=0))
+    assert np.percentile(d_mesh, 90) < 3 * h, np.percentile(d_mesh, 90) / h  # no surface off the part (a balloon: 40 h)
+    assert tm.area == pytest.approx(gt.area, rel=0.25)
+
+
+def test_the_sides_of_a_thin_part_seen_right_are_left_as_they_face():
+    # the exact DDF of the same slab and of the thin fin: nothing crosses, nothing turns
+    gt = trimesh.creation.box((0.6, 0.4, 0.03))
+    gt.apply_transform(trimesh.transformations.euler_matrix(0.4, 0.7, 0.2))
+    for shape in (gt, SHAPES["box"](), _bowl()):
+        grids, vis, dist = exact_ddf(shape)
+        points, area, _ = oriented_hits(grids, vis, dist, 0.5)
+        _, turned = resolve_crossed(points, area, grids.spacing)
+        assert turned.mean() < 0.02, turned.mean()
 
 
 def test_a_stray_hit_far_away_is_dropped():

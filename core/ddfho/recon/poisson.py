@@ -28,6 +28,15 @@ mean where there are none).  Marching cubes takes it on the signed field
 the other meshings (:mod:`ddfho.recon.hygiene`); an inside part that holds at least
 1 % of the hits stays whatever its volume (a thin part the smoothing cut off).
 
+A part about as thin as the DDF's distance error (a knife's blade, a phone) can come
+back with its sides crossed: a view's hits land beyond the opposite view's, on the far
+side, each still facing its own viewer, so the two sides enclose the part inside out,
+the indicator cancels there and its level sinks to the background's (the mesh balloons
+around the part).  A hit with opposite-facing hits near it (within
+:data:`CROSSED_RADIUS` ray spacings) most of which lie on its outer side is turned
+round (:func:`resolve_crossed`): the two sides then bound the solid between them,
+whichever viewer each came from.
+
 Unlike the depth fusion it never carves a part that some views see through: only
 hits count, misses say nothing, which suits a model whose visibility is right where
 it says "hit" more often than where it says "miss".  Stray hits far from the rest
@@ -46,7 +55,8 @@ from scipy import ndimage
 from ddfho.errors import DdfhoError
 from ddfho.recon.fusion import MIN_HITS, ViewGrids
 
-__all__ = ["oriented_hits", "indicator_field", "mesh_by_poisson", "POISSON_SMOOTH_SIGMA"]
+__all__ = ["oriented_hits", "resolve_crossed", "indicator_field", "mesh_by_poisson", "POISSON_SMOOTH_SIGMA",
+           "CROSSED_RADIUS"]
 
 #: Gaussian smoothing of the indicator, voxels.
 POISSON_SMOOTH_SIGMA = 1.0
@@ -56,6 +66,16 @@ POISSON_SMOOTH_SIGMA = 1.0
 #: 0.420, normals 41 -> 49 deg off; the true DDF of the knife example meshes to F@5mm
 #: 0.59 -> 0.95 at draft (its blade is about two voxels thick).
 LOCAL_ISO_SIGMA = 3.0
+
+#: Reach of the crossed-sides test (ray spacings of the query views).  On the overfit
+#: check's 8 samples (tests/train/test_overfit.py) a model whose thin parts came back
+#: crossed meshed to F@10mm 0.788 without it and 0.910 with it; the same 8 from a model
+#: without crossings 0.957 -> 0.966 (docs/BENCHMARKS.md, "Crossed thin parts").
+CROSSED_RADIUS = 2.0
+
+#: Opposite-facing hits a hit needs within :data:`CROSSED_RADIUS` before it can be
+#: turned round (fewer: an edge or a stray hit, not a thin part's other side).
+CROSSED_MIN_OPPOSITE = 3
 
 #: Largest slope of a depth map that a normal is taken from (a grazing ray's gradient
 #: across a silhouette is not a surface's).
@@ -105,6 +125,42 @@ def oriented_hits(grids: ViewGrids, vis, dist, threshold: float):
     # a ray covers s^2 / cos of surface and the views cover it c / cos times over: s^2 n / c
     area = step**2 * n / np.maximum(coverage, 0.1)[:, None]
     return points, area, rays
+
+
+def resolve_crossed(points: np.ndarray, area: np.ndarray, spacing: float, radius: float = CROSSED_RADIUS,
+                    min_opposite: int = CROSSED_MIN_OPPOSITE) -> tuple[np.ndarray, np.ndarray]:
+    """The area vectors with a thin part's crossed sides turned round (module docstring).
+
+    points, area: (H, 3) hits and area vectors (:func:`oriented_hits`); spacing: the
+    query views' ray spacing (normalised units); radius: reach in spacings; min_opposite:
+    the opposite-facing hits (normals over 120 degrees apart) a hit needs within reach.
+    A hit is turned round when more than half of those lie on its outer side (beyond its
+    plane along its normal).  The test is symmetric (two opposite-facing hits lie on
+    each other's outer sides or on neither's), so both sides of a crossed part turn
+    together.  Returns (area (H, 3), turned (H,) bool); the magnitudes are kept.
+    """
+    from scipy.spatial import cKDTree
+
+    area = np.asarray(area, dtype=np.float64)
+    turned = np.zeros(len(points), dtype=bool)
+    if len(points) < 2:
+        return area.copy(), turned
+    n = area / np.maximum(np.linalg.norm(area, axis=1, keepdims=True), 1e-300)
+    pairs = cKDTree(points).query_pairs(float(radius) * float(spacing), output_type="ndarray")
+    if len(pairs):
+        i, j = pairs[:, 0], pairs[:, 1]
+        opposite = np.einsum("ij,ij->i", n[i], n[j]) < -0.5
+        i, j = i[opposite], j[opposite]
+        gap = points[j] - points[i]
+        outer_i = np.einsum("ij,ij->i", gap, n[i]) > 0  # j beyond i's plane, on i's outer side
+        outer_j = np.einsum("ij,ij->i", -gap, n[j]) > 0
+        count = np.bincount(i, minlength=len(points)) + np.bincount(j, minlength=len(points))
+        outer = (np.bincount(i, weights=outer_i, minlength=len(points))
+                 + np.bincount(j, weights=outer_j, minlength=len(points)))
+        turned = (count >= int(min_opposite)) & (outer > 0.5 * count)
+    out = area.copy()
+    out[turned] *= -1.0
+    return out, turned
 
 
 def _occluded(grids: ViewGrids, hit: np.ndarray, height: np.ndarray, points: np.ndarray,
@@ -189,7 +245,7 @@ def mesh_by_poisson(grids: ViewGrids, vis, dist, resolution: int = 96, threshold
                     smooth_sigma: float = POISSON_SMOOTH_SIGMA, hand=None, max_faces: int | None = None,
                     min_component_fraction: float = 0.1, outlier_radius: float | None = 0.05,
                     min_neighbours: int = 8, margin: int = 6, local_iso: float | None = LOCAL_ISO_SIGMA,
-                    min_hit_fraction: float = 0.01):
+                    min_hit_fraction: float = 0.01, crossed_radius: float | None = CROSSED_RADIUS):
     """Closed, outward-wound mesh of the DDF asked on ``grids`` (normalised frame), by
     Poisson reconstruction of its oriented hits (module docstring).
 
@@ -204,7 +260,8 @@ def mesh_by_poisson(grids: ViewGrids, vis, dist, resolution: int = 96, threshold
     units) are left out, as from the DDF's point cloud
     (:func:`ddfho.recon.meshing.remove_outliers`; ``None``: all hits count); margin:
     free voxels around the hits' box; local_iso: reach of the local iso-level (voxels;
-    ``None``: one global level).  Returns
+    ``None``: one global level); crossed_radius: reach of the crossed-sides test
+    (:func:`resolve_crossed`, ray spacings; ``None``: every hit faces its viewer).  Returns
     :class:`ddfho.recon.meshing.SurfaceMesh`.  Raises DdfhoError when fewer than
     :data:`ddfho.recon.fusion.MIN_HITS` rays hit.
     """
@@ -224,6 +281,8 @@ def mesh_by_poisson(grids: ViewGrids, vis, dist, resolution: int = 96, threshold
         isolated = f", {n_hit - len(points)} of them isolated" if n_hit > len(points) else ""
         raise DdfhoError(f"the model found no object surface: {n_hit} of {len(vis)} rays hit{isolated} (need at "
                          f"least {MIN_HITS}); check the hand pose and the camera K, or use another checkpoint")
+    if crossed_radius is not None:
+        area, _ = resolve_crossed(points, area, grids.spacing, crossed_radius)
     lo, hi = points.min(axis=0), points.max(axis=0)
     extent = float((hi - lo).max())
     if not extent > 0:
