@@ -78,12 +78,18 @@ def test_a_part_only_some_views_see_is_kept():
     assert is_closed_manifold(m.faces)
 
 
-def _crossed_slab():
-    """A phone-like slab (0.6 x 0.4 x 0.03, tilted: thinner than two ray spacings) whose every hit lands on its far side:
-    the points lie on the true surface, but each faces a viewer on the other side (a
-    thin part whose DDF distances overshoot by its thickness)."""
+def _thin_slab():
+    """A phone-like slab, 0.6 x 0.4 x 0.03 and tilted: thinner than two ray spacings."""
     gt = trimesh.creation.box((0.6, 0.4, 0.03))
     gt.apply_transform(trimesh.transformations.euler_matrix(0.4, 0.7, 0.2))
+    return gt
+
+
+def _crossed_slab():
+    """The thin slab with every hit on its far side: the points lie on the true surface,
+    but each faces a viewer on the other side (a thin part whose DDF distances overshoot
+    by its thickness)."""
+    gt = _thin_slab()
     grids, vis, dist = exact_ddf(gt)
     hit = vis > 0.5
     start = grids.origins[hit] + (dist[hit, None] + 1e-4) * grids.directions[hit]
@@ -112,10 +118,8 @@ def test_a_thin_part_with_crossed_sides_meshes_as_the_part_not_a_balloon():
 
 
 def test_the_sides_of_a_thin_part_seen_right_are_left_as_they_face():
-    # the exact DDF of the same slab and of the thin fin: nothing crosses, nothing turns
-    gt = trimesh.creation.box((0.6, 0.4, 0.03))
-    gt.apply_transform(trimesh.transformations.euler_matrix(0.4, 0.7, 0.2))
-    for shape in (gt, SHAPES["box"](), _bowl()):
+    # the exact DDFs of the thin slab, a box and a bowl: nothing crosses, nothing turns
+    for shape in (_thin_slab(), SHAPES["box"](), _bowl()):
         grids, vis, dist = exact_ddf(shape)
         points, area, _ = oriented_hits(grids, vis, dist, 0.5)
         _, turned = resolve_crossed(points, area, grids.spacing)

@@ -70,7 +70,7 @@ LOCAL_ISO_SIGMA = 3.0
 #: Reach of the crossed-sides test (ray spacings of the query views).  On the overfit
 #: check's 8 samples (tests/train/test_overfit.py) a model whose thin parts came back
 #: crossed meshed to F@10mm 0.788 without it and 0.910 with it; the same 8 from a model
-#: without crossings 0.957 -> 0.966 (docs/BENCHMARKS.md, "Crossed thin parts").
+#: without crossings 0.957 -> 0.964 (docs/BENCHMARKS.md, "Crossed thin parts").
 CROSSED_RADIUS = 2.0
 
 #: Opposite-facing hits a hit needs within :data:`CROSSED_RADIUS` before it can be
