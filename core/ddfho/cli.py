@@ -130,6 +130,10 @@ def _cmd_synth(args: argparse.Namespace) -> int:
           + (f" ({report.seconds_per_sample:.2f} s/sample)" if report.made else ""))
     for line in report.object_lines():  # user meshes rebuilt / refused (once each), other failures
         print(line)
+    if report.stopped_by:  # not finished: a script must not go on as if it were
+        print(f"ddfho synth: stopped by {report.stopped_by}; {len(report.made) + report.already_done} of "
+              f"{report.requested} samples are done: rerun the same command to resume")
+        return _stopped_exit_code(report.stopped_by)
     return 0
 
 

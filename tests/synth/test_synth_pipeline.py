@@ -178,6 +178,45 @@ def test_interrupted_cli_run_leaves_no_partial_sample_and_resumes(tmp_path):
     assert not list((root / "samples").glob(".*"))
     json.loads((root / "dataset.json").read_text())
 
+def _group_ends(pgid: int, within: float) -> bool:
+    """Whether every process of group ``pgid`` is gone within ``within`` seconds."""
+    deadline = time.time() + within
+    while time.time() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def test_sigterm_ends_a_worker_pool_render_cleanly_and_the_rerun_resumes(tmp_path):
+    """`pkill ddfho synth` on a two-worker render: the workers go with it (no orphan, no
+    traceback), the run says how to resume and exits 128+15, and the rerun finishes."""
+    root = tmp_path / "ds"
+    cmd = [sys.executable, "-m", "ddfho.cli", "synth", "--out", str(root), "--num", "6", "--seed", "3",
+           "--resolution", "64", "--focal", "120", "--samples", "2", "--rays", "4000", "--quiet",
+           "--workers", "2", "--grasps-per-object", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 180
+    while time.time() < deadline and not finished_samples(root) and proc.poll() is None:
+        time.sleep(0.2)
+    assert proc.poll() is None, "ddfho synth exited before it could be stopped"
+    proc.send_signal(signal.SIGTERM)  # the main process only, as `pkill -f "ddfho synth"` does
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    assert "rerun the same command to resume" in stdout
+    assert "Traceback" not in stderr and "BrokenPipe" not in stderr, stderr
+    assert _group_ends(proc.pid, within=10), "a worker outlived the run"
+    done = finished_samples(root)
+    assert 0 < len(done) < 6
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert f"{len(done)} already done" in out.stdout
+    assert finished_samples(root) == set(range(6))
+    assert not list((root / "samples").glob(".*"))  # the dropped samples left nothing half-written
+
+
 
 def test_preview_contact_sheet(tiny_dataset, tmp_path):
     from PIL import Image

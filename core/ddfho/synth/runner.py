@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import re
+import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -18,6 +19,7 @@ from pathlib import Path
 from ddfho.data.sample_format import (finished_samples, read_json, remove_stale_temporaries, sample_name,
                                       write_json, write_splits)
 from ddfho.errors import DdfhoError
+from ddfho.stop_signals import StopRequest
 from ddfho.synth.settings import SynthSettings, open_dataset
 
 log = logging.getLogger(__name__)
@@ -35,6 +37,7 @@ class SynthReport:
     failed: dict[int, str] = field(default_factory=dict)
     seconds: float = 0.0
     objects: dict[str, dict] = field(default_factory=dict)
+    stopped_by: str | None = None  # "SIGTERM" / "SIGINT" when a signal ended the run early
 
     @property
     def seconds_per_sample(self) -> float:
@@ -105,6 +108,39 @@ def _init_worker(root: str, settings: dict, device: str, threads: int) -> None:
     s = dict(settings)
     s["categories"] = tuple(s["categories"])
     _WORKER = SampleMaker(Path(root), SynthSettings(**s), device=device)
+
+
+def _init_pool_worker(*args) -> None:
+    """A pool worker's start: Ctrl-C reaches the whole process group, and the main
+    process alone handles it (it ends the pool), so a worker ignores SIGINT and prints
+    no traceback of its own.  SIGTERM keeps its default: it is how the pool ends them."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _init_worker(*args)
+
+
+def _render_in_pool(todo: list[int], root: Path, settings: SynthSettings, device: str, workers: int,
+                    stop: StopRequest, record) -> None:
+    """Render ``todo`` in ``workers`` spawned processes, one object's samples to a
+    worker, handing each result to ``record``; returns early once ``stop`` is asked
+    (leaving the ``with`` terminates the workers and their samples in progress)."""
+    ctx = mp.get_context("spawn")
+    threads = max(1, (mp.cpu_count() or 1) // workers)
+    with ctx.Pool(workers, initializer=_init_pool_worker,
+                  initargs=(str(root), settings.to_dict(), device, threads)) as pool:
+        results = pool.imap_unordered(_work_group, group_by_object(todo, settings))
+        while stop.signal is None:
+            try:  # a timeout, so that a signal is acted on within a second, not after a group
+                group = results.next(timeout=STOP_POLL_SECONDS)
+            except mp.TimeoutError:
+                continue
+            except StopIteration:
+                return
+            for result in group:  # all written already, so all recorded
+                record(*result)
+
+
+#: How often (seconds) the pool loop looks whether a stop was asked while it waits.
+STOP_POLL_SECONDS = 0.5
 
 
 def _work(index: int) -> tuple[int, str | None, dict | None]:
@@ -191,22 +227,24 @@ def run_synth(root: Path, settings: SynthSettings, num: int, shard: tuple[int, i
             bar.update(1)
             bar.set_postfix(failed=len(report.failed))
 
+    # A signal ends the run between samples (one process) or at once (worker pool, whose
+    # samples in progress are dropped whole: each is written atomically, so the rerun
+    # that resumes makes them again and loses nothing).
+    stop = StopRequest("stopping the render; rerun the same command to resume")
     try:
-        if workers == 1 or len(todo) <= 1:
-            import torch
+        with stop:
+            if workers == 1 or len(todo) <= 1:
+                import torch
 
-            _init_worker(str(root), settings.to_dict(), device, threads=torch.get_num_threads())
-            for k in todo:
-                record(*_work(k))
-        else:
-            ctx = mp.get_context("spawn")
-            threads = max(1, (mp.cpu_count() or 1) // workers)
-            with ctx.Pool(workers, initializer=_init_worker,
-                          initargs=(str(root), settings.to_dict(), device, threads)) as pool:
-                for results in pool.imap_unordered(_work_group, group_by_object(todo, settings)):
-                    for result in results:
-                        record(*result)
+                _init_worker(str(root), settings.to_dict(), device, threads=torch.get_num_threads())
+                for k in todo:
+                    if stop.signal is not None:
+                        break
+                    record(*_work(k))
+            else:
+                _render_in_pool(todo, root, settings, device, workers, stop, record)
     finally:
+        report.stopped_by = stop.signal
         if bar is not None:
             bar.close()
         report.seconds = time.perf_counter() - start
