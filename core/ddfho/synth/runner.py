@@ -128,10 +128,12 @@ def _render_in_pool(todo: list[int], root: Path, settings: SynthSettings, device
     with ctx.Pool(workers, initializer=_init_pool_worker,
                   initargs=(str(root), settings.to_dict(), device, threads)) as pool:
         results = pool.imap_unordered(_work_group, group_by_object(todo, settings))
-        while stop.signal is None:
+        while True:
             try:  # a timeout, so that a signal is acted on within a second, not after a group
-                group = results.next(timeout=STOP_POLL_SECONDS)
+                group = results.next(timeout=STOP_POLL_SECONDS if stop.signal is None else 0)
             except mp.TimeoutError:
+                if stop.signal is not None:  # the groups finished before the stop are recorded
+                    return
                 continue
             except StopIteration:
                 return
