@@ -343,12 +343,13 @@ def _calibrate_cmd(ckpt: Path, data: Path, out: Path, limit: int) -> list[str]:
 
 
 def _evaluate_cmd(ckpt: Path, data: Path, out: Path, quality: str, limit: int | None = None,
-                  pose_noise: str | None = None, split: str = "test") -> list[str]:
+                  pose_noise: str | None = None, split: str = "test", workers: int = 1) -> list[str]:
     """``ddfho evaluate`` of ``ckpt`` on the ``split`` of ``data`` into ``out`` (the first
-    ``limit`` samples, the true hand pose perturbed by ``pose_noise`` radians when given)."""
+    ``limit`` samples, the true hand pose perturbed by ``pose_noise`` radians when given),
+    in ``workers`` processes."""
     return [*DDFHO, "evaluate", "--checkpoint", str(ckpt), "--data", str(data), "--split", split, "--quality",
             quality, *(["--limit", str(limit)] if limit else []), *(["--pose-noise", pose_noise] if pose_noise else []),
-            "--out", str(out), "--quiet"]
+            *(["--workers", str(workers)] if workers > 1 else []), "--out", str(out), "--quiet"]
 
 
 def _without_num(data_command: str) -> list[str]:
@@ -497,6 +498,9 @@ def main(argv=None) -> int:
     p.add_argument("--side-by-side", type=int, default=2, metavar="K",
                    help="calibrations, ablation trainings and evaluations run K at a time, one torch thread each "
                         "(1 when another training holds one of the 2 cores)")
+    p.add_argument("--eval-workers", type=int, default=1, metavar="N",
+                   help="processes of each whole-test-split evaluation (eval-ddf, eval-sdf; `ddfho evaluate "
+                        "--workers`): 2 when nothing else runs")
     p.add_argument("--rendered-so-far", action="store_true",
                    help="work on a frozen view DATA-v of the samples rendered so far (the render runs beside)")
     p.add_argument("--status", action="store_true",
@@ -574,7 +578,8 @@ def main(argv=None) -> int:
             if f"eval-{kind}" in stages and not (out / "report.json").is_file():
                 # each method's raw weights or weight average, whichever scores higher on val
                 ckpt = shipped or (_chosen(ddf, lim) if kind == "ddf" else _sdf_chosen(sdf, data, lim, args.quality, log, k))
-                evals.append((_evaluate_cmd(ckpt, data, out, args.quality), f"eval-{kind}"))
+                evals.append((_evaluate_cmd(ckpt, data, out, args.quality, workers=args.eval_workers),
+                              f"eval-{kind}"))
         if evals:
             _run_together(evals, log)
         if "eval-noise" in stages:

@@ -178,7 +178,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         f"{'-noise' + str(args.pose_noise) if args.pose_noise else ''}{'-detected' if args.hand == 'detected' else ''}"
     result = evaluate(args.checkpoint, args.data, out, split=args.split, pose_noise=args.pose_noise, limit=args.limit,
                       quality=args.quality, device=args.device, progress=not args.quiet, data_kind=args.data_kind,
-                      hand=hand, hand_source=args.hand)
+                      hand=hand, hand_source=args.hand, workers=args.workers)
     scores = []
     for source in ("points", "mesh"):
         o = result["summary"][source]["overall"]
@@ -539,6 +539,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "photo as `ddfho hand detect` does (samples without a hand found count as empty predictions)")
     ev.add_argument("--out", metavar="DIR", help="report folder (default: next to the run)")
     ev.add_argument("--limit", type=int, help="evaluate only the first N samples")
+    ev.add_argument("--workers", type=int, default=1, metavar="N",
+                    help="processes that score samples side by side, each with its share of the CPU threads "
+                         "(default 1)")
     ev.add_argument("--quality", default=DEFAULT_QUALITY, choices=QUALITIES)
     ev.add_argument("--device", default="cpu")
     ev.add_argument("--data-kind", default="auto", choices=("auto", "synthetic", "obman", "ho3d", "mow"))

@@ -36,17 +36,19 @@ N_SURFACE = 12000
 def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, split: str = "test",
              pose_noise: float = 0.0, limit: int | None = None, quality: str = "normal", device: str = "cpu",
              progress: bool = True, data_kind: str = "auto", hand=None, seed: int = 0,
-             meshing: str = "poisson", every: int = 1, hand_source: str = "true", detector=None) -> dict:
+             meshing: str = "poisson", every: int = 1, hand_source: str = "true", detector=None,
+             workers: int = 1) -> dict:
     """Evaluate ``checkpoint`` on a split (module docstring); ``meshing``: "poisson" (the
     default), "fusion" or "closing" (the earlier meshings, for comparison); ``every``: score only
     every ``every``-th sample of the split (a documented subset, e.g. 4), then ``limit``;
     ``hand_source``: "true" or "detected" (:mod:`ddfho.evaluation_hand`), ``detector`` a
-    :class:`ddfho.handpose.detect.HandDetector` for "detected" (default: a new one)."""
+    :class:`ddfho.handpose.detect.HandDetector` for "detected" (default: a new one);
+    ``workers``: processes that score samples side by side, each with its share of the CPU's
+    threads (a sample's scores are those one process gives at that thread count; a resumed
+    run may use another count)."""
     from ddfho.checkpoint import load_model
     from ddfho.data.factory import build_dataset, scoring_config
     from ddfho.evaluation_hand import check_hand_source
-    from ddfho.metrics import evaluate_points, normal_angle, sample_surface
-    from ddfho.recon.hygiene import hand_mesh_normalised
     from ddfho.recon.reconstruct import Reconstructor
     from ddfho.reports import summarise, write_report
 
@@ -54,9 +56,14 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
     model, cfg = load_model(checkpoint, map_location=device)
     dataset = build_dataset(data_dir, split, scoring_config(cfg), train=False, kind=data_kind, hand=hand,
                             pose_noise=pose_noise, seed=seed)
-    every = int(every)
+    every, workers = int(every), int(workers)
     if every < 1:
         raise DdfhoError(f"every must be a positive sample stride, got {every}")
+    if workers < 1:
+        raise DdfhoError(f"workers must be at least 1, got {workers}")
+    if workers > 1 and detector is not None:
+        raise DdfhoError("a hand detector object cannot be shared with worker processes: leave detector unset "
+                         "(each worker makes its own) or use workers=1")
     indices = list(range(0, len(dataset), every))
     n = len(indices) if limit is None else min(limit, len(indices))
     if n == 0:
@@ -76,46 +83,27 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
         if len(kept := rows_still_valid(rows, dataset, indices)) < len(rows):
             rows = kept
             partial.keep(rows)
+        todo = indices[len(rows):n]
         hands = None
-        if detected and len(rows) < n:
+        if detected and todo:
             from ddfho.evaluation_hand import DetectedHands
 
             hands = DetectedHands(detector, hand=hand)  # a missing mediapipe stops here, before any sample
+        if workers > 1 and len(todo) > 1:
+            settings = {"checkpoint": str(checkpoint), "data_dir": str(data_dir), "split": split, "quality": quality,
+                        "device": device, "meshing": meshing, "data_kind": data_kind, "hand": hand,
+                        "pose_noise": pose_noise, "seed": seed, "detected": detected}
+            scored = _scored_in_pool(todo, settings, workers)
+        else:
+            scorer = _SampleScorer(recon, dataset, hands)
+            scored = (scorer(i) for i in todo)
         bar = None
         if progress:
             from tqdm import tqdm
 
             bar = tqdm(total=n, initial=min(len(rows), n), unit="sample", desc=f"evaluate {split}",
                        dynamic_ncols=True)
-        for i in indices[len(rows):n]:
-            start = time.perf_counter()
-            if hands is None:
-                item = dataset.get(i, extras=False)
-                row = {"index": int(item["index"]), "category": dataset.category_name(i)}
-            else:  # the hand detected in the photo (None: none found) instead of the true one
-                rec = dataset.record(i)
-                observed, found = hands.observe(rec, dataset.builder.hand)
-                row = {"index": int(rec.index), "category": dataset.category_name(i), **found}
-            gt_v, gt_f, cam_to_hand = dataset.ground_truth(i)
-            gt = sample_surface(gt_v, gt_f, n=N_SURFACE, seed=i)
-            try:
-                if hands is None:
-                    r = recon(item, hand=hand_mesh_normalised(dataset.builder, dataset.observed_record(i)))
-                else:
-                    r = _reconstruct_observed(recon, dataset.builder, observed, rec)
-                # through the camera frame into the true hand frame (equal to r.*_hand without pose noise)
-                mesh_v = r.vertices_camera @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
-                on_points = evaluate_points(_scored_points(r.points_camera, cam_to_hand, i), gt)
-                on_mesh = evaluate_points(sample_surface(mesh_v, r.faces, n=N_SURFACE, seed=i), gt)
-                on_mesh["normal_deg"] = normal_angle(mesh_v, r.faces, gt_v, gt_f, n=N_SURFACE, seed=i)
-            except DdfhoError:  # no mesh (or no hand found): the mesh scores as an empty prediction
-                on_mesh = {**evaluate_points(np.zeros((0, 3)), gt), "normal_deg": None}  # left out of the mean
-                # the points are scored on their own: a meshing that fails must not zero them
-                pts = np.zeros((0, 3)) if hands is not None else _points_without_mesh(recon, item)
-                on_points = evaluate_points(_scored_points(pts, cam_to_hand, i), gt)
-            row.update({f"points_{k}": v for k, v in on_points.items()})
-            row.update({f"mesh_{k}": v for k, v in on_mesh.items()})
-            row["seconds"] = time.perf_counter() - start
+        for row in scored:  # in the split's order, so that the partial file stays a prefix of it
             rows.append(row)
             partial.append(row)
             if bar is not None:
@@ -157,6 +145,105 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
         if extra:
             result.update(extra)
         return result
+
+
+class _SampleScorer:
+    """Reconstructs one sample of ``dataset`` with ``recon`` and scores it against the true
+    object: ``scorer(i)`` is the sample's row of ``samples.csv``. ``hands``: a
+    :class:`ddfho.evaluation_hand.DetectedHands` for the detected pose, None for the true one."""
+
+    def __init__(self, recon, dataset, hands=None):
+        self.recon, self.dataset, self.hands = recon, dataset, hands
+
+    def __call__(self, i: int) -> dict:
+        from ddfho.metrics import evaluate_points, normal_angle, sample_surface
+        from ddfho.recon.hygiene import hand_mesh_normalised
+
+        recon, dataset, hands = self.recon, self.dataset, self.hands
+        start = time.perf_counter()
+        if hands is None:
+            item = dataset.get(i, extras=False)
+            row = {"index": int(item["index"]), "category": dataset.category_name(i)}
+        else:  # the hand detected in the photo (None: none found) instead of the true one
+            rec = dataset.record(i)
+            observed, found = hands.observe(rec, dataset.builder.hand)
+            row = {"index": int(rec.index), "category": dataset.category_name(i), **found}
+        gt_v, gt_f, cam_to_hand = dataset.ground_truth(i)
+        gt = sample_surface(gt_v, gt_f, n=N_SURFACE, seed=i)
+        try:
+            if hands is None:
+                r = recon(item, hand=hand_mesh_normalised(dataset.builder, dataset.observed_record(i)))
+            else:
+                r = _reconstruct_observed(recon, dataset.builder, observed, rec)
+            # through the camera frame into the true hand frame (equal to r.*_hand without pose noise)
+            mesh_v = r.vertices_camera @ cam_to_hand[:3, :3].T + cam_to_hand[:3, 3]
+            on_points = evaluate_points(_scored_points(r.points_camera, cam_to_hand, i), gt)
+            on_mesh = evaluate_points(sample_surface(mesh_v, r.faces, n=N_SURFACE, seed=i), gt)
+            on_mesh["normal_deg"] = normal_angle(mesh_v, r.faces, gt_v, gt_f, n=N_SURFACE, seed=i)
+        except DdfhoError:  # no mesh (or no hand found): the mesh scores as an empty prediction
+            on_mesh = {**evaluate_points(np.zeros((0, 3)), gt), "normal_deg": None}  # left out of the mean
+            # the points are scored on their own: a meshing that fails must not zero them
+            pts = np.zeros((0, 3)) if hands is not None else _points_without_mesh(recon, item)
+            on_points = evaluate_points(_scored_points(pts, cam_to_hand, i), gt)
+        row.update({f"points_{k}": v for k, v in on_points.items()})
+        row.update({f"mesh_{k}": v for k, v in on_mesh.items()})
+        row["seconds"] = time.perf_counter() - start
+        return row
+
+
+#: A pool worker's scorer (:func:`_init_pool_scorer` makes it), or the error that kept it
+#: from being made (raised at the worker's first sample: a pool would restart a worker
+#: whose start fails, over and over).
+_POOL_SCORER: _SampleScorer | BaseException | None = None
+
+
+def _init_pool_scorer(settings: dict, threads: int) -> None:
+    """A pool worker's start: its own model, dataset and reconstructor (and hand detector),
+    ``threads`` torch threads. Ctrl-C reaches the whole process group; the main process
+    alone handles it (leaving the pool ends the workers), so a worker ignores SIGINT."""
+    import signal
+
+    import torch
+
+    from ddfho.checkpoint import load_model
+    from ddfho.data.factory import build_dataset, scoring_config
+    from ddfho.recon.reconstruct import Reconstructor
+
+    global _POOL_SCORER
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    torch.set_num_threads(threads)
+    s = settings
+    try:
+        model, cfg = load_model(s["checkpoint"], map_location=s["device"])
+        dataset = build_dataset(s["data_dir"], s["split"], scoring_config(cfg), train=False, kind=s["data_kind"],
+                                hand=s["hand"], pose_noise=s["pose_noise"], seed=s["seed"])
+        hands = None
+        if s["detected"]:
+            from ddfho.evaluation_hand import DetectedHands
+
+            hands = DetectedHands(None, hand=s["hand"])
+        recon = Reconstructor(model, cfg, quality=s["quality"], device=s["device"], meshing=s["meshing"])
+        _POOL_SCORER = _SampleScorer(recon, dataset, hands)
+    except Exception as e:  # noqa: BLE001 - handed to the main process with the first sample
+        _POOL_SCORER = e
+
+
+def _score_in_pool_worker(i: int) -> dict:
+    if isinstance(_POOL_SCORER, BaseException):
+        raise _POOL_SCORER
+    return _POOL_SCORER(i)
+
+
+def _scored_in_pool(todo: list[int], settings: dict, workers: int):
+    """The rows of the samples ``todo`` (split positions), in that order, scored by
+    ``workers`` spawned processes (each with ``cpu_count // workers`` torch threads, at
+    least 1). Leaving the generator early (an error, Ctrl-C) ends the workers."""
+    import multiprocessing as mp
+
+    workers = min(workers, len(todo))
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    with mp.get_context("spawn").Pool(workers, initializer=_init_pool_scorer, initargs=(settings, threads)) as pool:
+        yield from pool.imap(_score_in_pool_worker, todo)
 
 
 def _scored_points(points_camera: np.ndarray, cam_to_hand: np.ndarray, seed: int) -> np.ndarray:

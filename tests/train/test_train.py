@@ -316,6 +316,69 @@ def test_a_resumed_evaluation_redoes_rows_whose_samples_moved(train_data, tmp_pa
     assert resumed["summary"]["points"]["overall"] == fresh["summary"]["points"]["overall"]
 
 
+def test_an_evaluation_in_worker_processes_scores_as_one_process_does_and_resumes(train_data, tmp_path, monkeypatch,
+                                                                                    capsys):
+    """`ddfho evaluate --workers 2` (real spawned processes, one torch thread each) writes the
+    rows one process writes at one thread, in the split's order, and goes on from the partial
+    file that an interrupted one-process run left."""
+    import csv
+
+    from ddfho.evaluate import PARTIAL_NAME, evaluate
+    from ddfho.recon.reconstruct import Reconstructor
+    from tests.fixed_models import fixed_checkpoint
+
+    def rows(d):
+        return [{k: v for k, v in r.items() if k != "seconds"} for r in csv.DictReader(open(d / "samples.csv"))]
+
+    ck = fixed_checkpoint(tmp_path / "fixed.pt")
+    threads = torch.get_num_threads()
+    real_call, calls = Reconstructor.__call__, []
+
+    def interrupted(self, item, progress=None, hand=None):
+        calls.append(int(item["index"]))
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real_call(self, item, progress, hand)
+
+    torch.set_num_threads(1)
+    try:
+        one = evaluate(ck, train_data, tmp_path / "one", split="train", quality="draft", progress=False)
+        monkeypatch.setattr(Reconstructor, "__call__", interrupted)
+        with pytest.raises(KeyboardInterrupt):  # 2 rows kept
+            evaluate(ck, train_data, tmp_path / "pooled", split="train", quality="draft", progress=False)
+    finally:
+        torch.set_num_threads(threads)
+    monkeypatch.undo()
+    assert (tmp_path / "pooled" / PARTIAL_NAME).is_file() and one["samples"] >= 4
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)  # one thread for each of the two workers
+    assert main(["evaluate", "--checkpoint", str(ck), "--data", str(train_data), "--split", "train",
+                 "--quality", "draft", "--out", str(tmp_path / "pooled"), "--workers", "2", "--quiet"]) == 0
+    assert f"ddfho evaluate: {one['samples']} samples" in capsys.readouterr().out
+    assert rows(tmp_path / "pooled") == rows(tmp_path / "one")
+    assert not (tmp_path / "pooled" / PARTIAL_NAME).exists()
+    with pytest.raises(DdfhoError, match="workers must be at least 1"):
+        evaluate(ck, train_data, tmp_path / "none", split="train", workers=0, progress=False)
+
+
+def test_a_pool_worker_that_cannot_start_reports_why_at_its_first_sample(tmp_path):
+    """A worker whose start fails (here: the checkpoint is gone) must not be restarted over
+    and over by the pool: its error reaches the main process with the first sample."""
+    import signal
+
+    from ddfho import evaluate as ev
+
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        ev._init_pool_scorer({"checkpoint": str(tmp_path / "gone.pt"), "device": "cpu"}, threads=torch.get_num_threads())
+    finally:
+        signal.signal(signal.SIGINT, before)
+    try:
+        with pytest.raises(DdfhoError, match="gone.pt"):
+            ev._score_in_pool_worker(0)
+    finally:
+        ev._POOL_SCORER = None
+
+
 def test_evaluation_partial_file_drops_a_torn_line_and_other_runs(tmp_path):
     from ddfho.evaluate import _Partial
 
