@@ -167,7 +167,7 @@ def _stopped_exit_code(signal_name: str) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from ddfho.evaluate import evaluate
+    from ddfho.evaluate import EvaluationStopped, evaluate
 
     hand = None
     if args.mano:
@@ -176,9 +176,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         hand = load_hand(args.mano)
     out = Path(args.out) if args.out else Path(args.checkpoint).resolve().parent.parent / f"eval-{args.split}" \
         f"{'-noise' + str(args.pose_noise) if args.pose_noise else ''}{'-detected' if args.hand == 'detected' else ''}"
-    result = evaluate(args.checkpoint, args.data, out, split=args.split, pose_noise=args.pose_noise, limit=args.limit,
-                      quality=args.quality, device=args.device, progress=not args.quiet, data_kind=args.data_kind,
-                      hand=hand, hand_source=args.hand, workers=args.workers)
+    try:
+        result = evaluate(args.checkpoint, args.data, out, split=args.split, pose_noise=args.pose_noise,
+                          limit=args.limit, quality=args.quality, device=args.device, progress=not args.quiet,
+                          data_kind=args.data_kind, hand=hand, hand_source=args.hand, workers=args.workers)
+    except EvaluationStopped as stopped:  # not finished: no report, and a script is told so
+        print(f"ddfho evaluate: {stopped}")
+        return _stopped_exit_code(stopped.signal)
     scores = []
     for source in ("points", "mesh"):
         o = result["summary"][source]["overall"]

@@ -29,8 +29,21 @@ import numpy as np
 
 from ddfho.errors import DdfhoError
 from ddfho.io_utils import atomic_path, hold_folder_lock
+from ddfho.stop_signals import StopRequest
 
 N_SURFACE = 12000
+#: How often (seconds) a pooled evaluation looks whether SIGTERM or Ctrl-C asked it to stop.
+STOP_POLL_SECONDS = 0.5
+
+
+class EvaluationStopped(Exception):
+    """SIGTERM or Ctrl-C stopped an evaluation after ``done`` of its ``total`` samples (their
+    rows are kept in the report folder's partial file: rerunning the same call goes on)."""
+
+    def __init__(self, signal_name: str, done: int, total: int):
+        super().__init__(f"stopped by {signal_name}; {done} of {total} samples are done: rerun the same command "
+                         "to resume")
+        self.signal, self.done, self.total = signal_name, done, total
 
 
 def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, split: str = "test",
@@ -89,27 +102,34 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
             from ddfho.evaluation_hand import DetectedHands
 
             hands = DetectedHands(detector, hand=hand)  # a missing mediapipe stops here, before any sample
-        if workers > 1 and len(todo) > 1:
-            settings = {"checkpoint": str(checkpoint), "data_dir": str(data_dir), "split": split, "quality": quality,
-                        "device": device, "meshing": meshing, "data_kind": data_kind, "hand": hand,
-                        "pose_noise": pose_noise, "seed": seed, "detected": detected}
-            scored = _scored_in_pool(todo, settings, workers)
-        else:
-            scorer = _SampleScorer(recon, dataset, hands)
-            scored = (scorer(i) for i in todo)
         bar = None
         if progress:
             from tqdm import tqdm
 
             bar = tqdm(total=n, initial=min(len(rows), n), unit="sample", desc=f"evaluate {split}",
                        dynamic_ncols=True)
-        for row in scored:  # in the split's order, so that the partial file stays a prefix of it
-            rows.append(row)
-            partial.append(row)
-            if bar is not None:
-                bar.update(1)
+        with StopRequest("stopping after the sample in progress") as stop:
+            if workers > 1 and len(todo) > 1:
+                settings = {"checkpoint": str(checkpoint), "data_dir": str(data_dir), "split": split,
+                            "quality": quality, "device": device, "meshing": meshing, "data_kind": data_kind,
+                            "hand": hand, "pose_noise": pose_noise, "seed": seed, "detected": detected}
+                scored = _scored_in_pool(todo, settings, workers, stop)
+            else:
+                scorer = _SampleScorer(recon, dataset, hands)
+                scored = (scorer(i) for i in todo)
+            for row in scored:  # in the split's order, so that the partial file stays a prefix of it
+                rows.append(row)
+                partial.append(row)
+                if bar is not None:
+                    bar.update(1)
+                if stop.signal is not None:
+                    break
+            if hasattr(scored, "close"):
+                scored.close()  # a pool is left (its workers ended) before the stop is reported
         if bar is not None:
             bar.close()
+        if stop.signal is not None and len(rows) < n:
+            raise EvaluationStopped(stop.signal, len(rows), n)
         rows = rows[:n]
 
         with atomic_path(out / "samples.csv") as tmp, open(tmp, "w", newline="") as fh:
@@ -234,16 +254,27 @@ def _score_in_pool_worker(i: int) -> dict:
     return _POOL_SCORER(i)
 
 
-def _scored_in_pool(todo: list[int], settings: dict, workers: int):
+def _scored_in_pool(todo: list[int], settings: dict, workers: int, stop: StopRequest):
     """The rows of the samples ``todo`` (split positions), in that order, scored by
     ``workers`` spawned processes (each with ``cpu_count // workers`` torch threads, at
-    least 1). Leaving the generator early (an error, Ctrl-C) ends the workers."""
+    least 1); ends early once ``stop`` is asked (within :data:`STOP_POLL_SECONDS`, even when
+    a signal to the whole process group killed the workers, whose samples a pool would wait
+    for forever). Leaving the generator (the end, an error, Ctrl-C) ends the workers."""
     import multiprocessing as mp
 
     workers = min(workers, len(todo))
     threads = max(1, (os.cpu_count() or 1) // workers)
     with mp.get_context("spawn").Pool(workers, initializer=_init_pool_scorer, initargs=(settings, threads)) as pool:
-        yield from pool.imap(_score_in_pool_worker, todo)
+        results = pool.imap(_score_in_pool_worker, todo)
+        for _ in todo:
+            while True:
+                try:
+                    row = results.next(timeout=STOP_POLL_SECONDS if stop.signal is None else 0)
+                    break
+                except mp.TimeoutError:
+                    if stop.signal is not None:
+                        return
+            yield row
 
 
 def _scored_points(points_camera: np.ndarray, cam_to_hand: np.ndarray, seed: int) -> np.ndarray:

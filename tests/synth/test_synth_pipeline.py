@@ -18,6 +18,7 @@ from ddfho.errors import DdfhoError
 from ddfho.hand import open_hand
 from ddfho.synth.runner import run_synth
 from ddfho.synth.settings import SynthSettings
+from tests.processes import group_ends
 
 pytestmark = pytest.mark.bpy
 
@@ -178,17 +179,6 @@ def test_interrupted_cli_run_leaves_no_partial_sample_and_resumes(tmp_path):
     assert not list((root / "samples").glob(".*"))
     json.loads((root / "dataset.json").read_text())
 
-def _group_ends(pgid: int, within: float) -> bool:
-    """Whether every process of group ``pgid`` is gone within ``within`` seconds."""
-    deadline = time.time() + within
-    while time.time() < deadline:
-        try:
-            os.killpg(pgid, 0)
-        except ProcessLookupError:
-            return True
-        time.sleep(0.2)
-    return False
-
 
 def test_sigterm_ends_a_worker_pool_render_cleanly_and_the_rerun_resumes(tmp_path):
     """`pkill ddfho synth` on a two-worker render: the workers go with it (no orphan, no
@@ -207,7 +197,7 @@ def test_sigterm_ends_a_worker_pool_render_cleanly_and_the_rerun_resumes(tmp_pat
     assert proc.returncode == 128 + signal.SIGTERM, stderr
     assert "rerun the same command to resume" in stdout
     assert "Traceback" not in stderr and "BrokenPipe" not in stderr, stderr
-    assert _group_ends(proc.pid, within=10), "a worker outlived the run"
+    assert group_ends(proc.pid, within=10), "a worker outlived the run"
     done = finished_samples(root)
     assert 0 < len(done) < 6
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)

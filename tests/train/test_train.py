@@ -360,6 +360,65 @@ def test_an_evaluation_in_worker_processes_scores_as_one_process_does_and_resume
         evaluate(ck, train_data, tmp_path / "none", split="train", workers=0, progress=False)
 
 
+def test_sigterm_stops_an_evaluation_after_its_sample_and_the_rerun_goes_on(train_data, tmp_path, monkeypatch):
+    import signal
+
+    from ddfho.evaluate import PARTIAL_NAME, EvaluationStopped, evaluate
+    from ddfho.recon.reconstruct import Reconstructor
+    from tests.fixed_models import fixed_checkpoint
+
+    ck = fixed_checkpoint(tmp_path / "fixed.pt")
+    real_call, calls = Reconstructor.__call__, []
+
+    def call_then_sigterm(self, item, progress=None, hand=None):
+        calls.append(1)
+        if len(calls) == 2:  # as `kill PID` would, in the middle of the second sample
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real_call(self, item, progress, hand)
+
+    monkeypatch.setattr(Reconstructor, "__call__", call_then_sigterm)
+    with pytest.raises(EvaluationStopped, match="stopped by SIGTERM; 2 of .* rerun the same command") as stopped:
+        evaluate(ck, train_data, tmp_path / "report", split="train", quality="draft", progress=False)
+    assert stopped.value.done == 2 and len(calls) == 2
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is gone with the run
+    assert len((tmp_path / "report" / PARTIAL_NAME).read_text().splitlines()) == 1 + 2
+    monkeypatch.undo()
+    assert evaluate(ck, train_data, tmp_path / "report", split="train", quality="draft", progress=False)["samples"] \
+        == stopped.value.total
+
+
+def test_sigterm_to_a_pooled_evaluation_ends_its_workers_and_the_rerun_goes_on(train_data, tmp_path):
+    """SIGTERM to the whole process group (as `pkill` or a service manager sends it) kills the
+    pool's workers mid-sample; the main process must notice, not wait for their rows forever."""
+    import signal
+    import subprocess
+
+    from ddfho.evaluate import PARTIAL_NAME
+    from tests.fixed_models import fixed_checkpoint
+    from tests.processes import group_ends
+
+    ck, out = fixed_checkpoint(tmp_path / "fixed.pt"), tmp_path / "report"
+    cmd = [sys.executable, "-m", "ddfho.cli", "evaluate", "--checkpoint", str(ck), "--data", str(train_data),
+           "--split", "train", "--quality", "high", "--out", str(out), "--workers", "2", "--quiet"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    partial, deadline = out / PARTIAL_NAME, time.monotonic() + 300
+    while not (partial.is_file() and len(partial.read_text().splitlines()) >= 2):  # a first row
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    assert "stopped by SIGTERM" in stdout and "rerun the same command to resume" in stdout
+    assert "Traceback" not in stderr
+    assert group_ends(proc.pid, within=10), "a worker outlived the run"
+    done = len(partial.read_text().splitlines()) - 1
+    rerun = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert rerun.returncode == 0, rerun.stderr
+    assert not partial.exists() and (out / "samples.csv").is_file()
+    assert done < len((out / "samples.csv").read_text().splitlines()) - 1  # it stopped before the end
+
+
 def test_a_pool_worker_that_cannot_start_reports_why_at_its_first_sample(tmp_path):
     """A worker whose start fails (here: the checkpoint is gone) must not be restarted over
     and over by the pool: its error reaches the main process with the first sample."""
