@@ -593,10 +593,14 @@ def main(argv=None) -> int:
                 _run_together(noisy, log)
         if "ablations" in stages:
             # each group is trained, calibrated and evaluated before the next trains, so the
-            # first models' figures (the pose-noise A/B) do not wait for the last ones' training
+            # first models' figures (the pose-noise A/B) do not wait for the last ones' training;
+            # the models already trained form a group of their own, so that the ones still to
+            # train pair up k at a time (a finished one must not hold a training's slot)
             names, alim = list(ABLATIONS), lim // 2
-            for i in range(0, len(names), k):
-                group = names[i:i + k]
+            trained = [n for n in names if _steps_done(runs / f"abl-{n}") >= args.ablation_steps]
+            pending = [n for n in names if n not in trained]
+            groups = ([trained] if trained else []) + [pending[i:i + k] for i in range(0, len(pending), k)]
+            for group in groups:
                 pair = [(_train_cmd(cfg, data, runs / f"abl-{n}", args.ablation_steps, ABLATIONS[n]), f"ablation-{n}")
                         for n in group if _steps_done(runs / f"abl-{n}") < args.ablation_steps]
                 if pair:
@@ -604,8 +608,8 @@ def main(argv=None) -> int:
                 cals = [(_calibrate_cmd(runs / f"abl-{n}" / "checkpoints" / "last.pt", data,
                                         _calibrated(runs / f"abl-{n}", alim), alim), f"ablation-calibrate-{n}")
                         for n in group if not _calibrated(runs / f"abl-{n}", alim).is_file()]
-                if cals:
-                    _run_together(cals, log)
+                for j in range(0, len(cals), k):
+                    _run_together(cals[j:j + k], log)
                 ev = []
                 for n in group:
                     for sigma in (None, *(NOISE_SIGMAS if n in NOISE_AB else ())):
