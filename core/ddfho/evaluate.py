@@ -124,8 +124,7 @@ def evaluate(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, 
                     bar.update(1)
                 if stop.signal is not None:
                     break
-            if hasattr(scored, "close"):
-                scored.close()  # a pool is left (its workers ended) before the stop is reported
+            scored.close()  # a pool is left (its workers ended) before the stop is reported
         if bar is not None:
             bar.close()
         if stop.signal is not None and len(rows) < n:

@@ -245,6 +245,22 @@ def test_model_export_ships_half_precision_weights(tmp_path, capsys):
     assert main(["model", "export", "--checkpoint", str(src), "-o", str(out), "--info", "novalue"]) == 2
 
 
+def _interrupted_at_third_sample(calls: list):
+    """A Reconstructor.__call__ that records each sample's index in ``calls`` and raises
+    KeyboardInterrupt (as Ctrl-C would) at the third, after two samples were done."""
+    from ddfho.recon.reconstruct import Reconstructor
+
+    real_call = Reconstructor.__call__
+
+    def interrupted(self, item, progress=None, hand=None):
+        calls.append(int(item["index"]))
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real_call(self, item, progress, hand)
+
+    return interrupted
+
+
 def test_interrupted_evaluation_resumes_where_it_stopped(train_data, tmp_path, monkeypatch):
     import csv
 
@@ -255,12 +271,7 @@ def test_interrupted_evaluation_resumes_where_it_stopped(train_data, tmp_path, m
     ck = fixed_checkpoint(tmp_path / "fixed.pt")
     whole = evaluate(ck, train_data, tmp_path / "whole", split="train", quality="draft", progress=False)
     real_call, calls = Reconstructor.__call__, []
-
-    def interrupted(self, item, progress=None, hand=None):
-        calls.append(int(item["index"]))
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-        return real_call(self, item, progress, hand)
+    interrupted = _interrupted_at_third_sample(calls)
 
     monkeypatch.setattr(Reconstructor, "__call__", interrupted)
     with pytest.raises(KeyboardInterrupt):
@@ -332,13 +343,8 @@ def test_an_evaluation_in_worker_processes_scores_as_one_process_does_and_resume
 
     ck = fixed_checkpoint(tmp_path / "fixed.pt")
     threads = torch.get_num_threads()
-    real_call, calls = Reconstructor.__call__, []
-
-    def interrupted(self, item, progress=None, hand=None):
-        calls.append(int(item["index"]))
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-        return real_call(self, item, progress, hand)
+    calls = []
+    interrupted = _interrupted_at_third_sample(calls)
 
     torch.set_num_threads(1)
     try:
