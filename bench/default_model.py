@@ -1,8 +1,9 @@
 """The default model's whole recipe, resumable: render the dataset (8,005 samples), add the training ray
 kinds, train DDF-HO and the SDF baseline on the same data with the same budget,
 calibrate DDF-HO's visibility threshold on val, evaluate both (and DDF-HO under
-hand-pose noise), train and evaluate the ablations (and the pose-noise A/B: a model of
-the ablations' budget trained with noise on its input pose), compare, and export DDF-HO as the
+hand-pose noise), train and evaluate the ablations (the full model of their budget also
+under hand-pose noise; with ``--noise-ab`` also a model of that budget trained with noise on
+its input pose), compare, and export DDF-HO as the
 shipped default model only when it beats the shipped one on val by ``--export-margin``.
 
     .venv/bin/python bench/default_model.py [--samples 224000] [--quality draft] [--only STAGE ...]
@@ -15,7 +16,8 @@ docs/BENCHMARKS.md. Stages: data, rays, train-ddf, cool-ddf, train-sdf,
 calibrate-shipped, calibrate, eval-ddf, eval-sdf, eval-noise, ablations, compare, export,
 snapshot-sdf, examples. Trainings run two side by side, one torch thread each, and so do evaluations
 (``--side-by-side 1`` runs the calibrations, ablations and evaluations one at a time,
-beside a training still going). DDF-HO is calibrated, evaluated and exported with its
+beside a training still going). Each ablation is a chain (train, calibrate, evaluate), and
+a slot that ends its chain takes the next at once. DDF-HO is calibrated, evaluated and exported with its
 raw weights or its weight average (configs/cpu.yaml keeps one), whichever scores higher
 on val (points F@5mm at the calibrated threshold); the SDF baseline is evaluated with its
 own raw weights or weight average, whichever meshes to the higher F@5mm on the same val
@@ -64,16 +66,23 @@ SHIPPED = ROOT / "core" / "ddfho" / "models" / "default.pt"
 SDF_SHIPPED = ROOT / "core" / "ddfho" / "models" / "sdf_baseline.pt"
 SHIPPED_MODELS = {"ddf": SHIPPED, "sdf": SDF_SHIPPED}
 #: The models of the shorter budget, trained in this order: the full one, the paper's ablations
-#: (its Table 4 rows), and the pose-noise A/B's other arm (last: its A/B was done on the runs of
-#: 2026-12-24 that were lost with runs/, docs/BENCHMARKS.md "eighteenth sitting").
+#: (its Table 4 rows), and, with ``--noise-ab`` only, the pose-noise A/B's other arm (the paper's
+#: Table 5 adds the noise at test time, which the full model's evaluations cover; the A/B of
+#: training with noise is documented in docs/BENCHMARKS.md, "eighteenth sitting").
 ABLATIONS = {"full": [], "no-rfa": ["model.rfa=false"], "no-ihf": ["model.ihf=false"],
              "no-sym": ["loss.symmetry=false"], "train-noise0.1": ["data.pose_noise=0.1"]}
 #: The rows of the ablation table (the paper's Table 4), the first its baseline.
 PAPER_ABLATIONS = ("full", "no-rfa", "no-ihf", "no-sym")
 #: The pose-noise A/B at the ablations' budget: the full model against the one trained with
 #: noise on its input pose, both evaluated under each noise level (the paper's Table 5 sigmas).
+#: The full model is evaluated under noise whether or not the A/B's other arm is trained.
 NOISE_AB = ("full", "train-noise0.1")
 NOISE_SIGMAS = ("0.1", "0.5")
+
+
+def _ablation_names(noise_ab: bool) -> list[str]:
+    """The ablation models the recipe trains: the paper's, and the A/B's other arm with ``noise_ab``."""
+    return [n for n in ABLATIONS if n in PAPER_ABLATIONS or noise_ab]
 #: The cool-down branch's learning rate: warmed up again, then linearly to 0.
 COOL_SETS = ("train.lr_schedule=linear", "train.warmup_steps=20", "train.lr_final=0")
 #: One shipped example per category: the first test-split sample whose object is at
@@ -139,6 +148,51 @@ def _run_together(jobs: list[tuple[list[str], str]], log: dict) -> None:
             failed.append(stage)
         log.setdefault(stage, []).append({"command": text, "seconds": round(time.monotonic() - t0, 1),
                                           "threads": env.get("OMP_NUM_THREADS", "all"), "exit": proc.returncode})
+    problems = ([f"stage {', '.join(failed)} failed"] if failed else []) + \
+        ([f"stage {', '.join(stopped)} stopped: rerun to resume"] if stopped else [])
+    if problems:
+        raise SystemExit("; ".join(problems))
+
+
+def _run_chains(chains: list, k: int, log: dict) -> None:
+    """Run the chains ``k`` at a time, each chain's jobs one after another, and wait.
+
+    A chain is an iterator of ``(command, stage)`` jobs, asked for its next job only when
+    the last one ended (an ablation's calibration is named by the step its training left).
+    A slot that ends a chain takes the next one, so a model trained early is calibrated and
+    evaluated while its partner still trains, and the next training starts at once. One
+    torch thread each when more than one chain runs. A job that fails or is stopped ends its
+    own chain only; the others run on, and then SystemExit names the stages.
+    """
+    import threading
+
+    env = dict(os.environ, **({"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"} if min(k, len(chains)) > 1 else {}))
+    todo, lock, failed, stopped = list(chains), threading.Lock(), [], []
+
+    def slot() -> None:
+        while True:
+            with lock:
+                if not todo:
+                    return
+                chain = todo.pop(0)
+            for cmd, stage in chain:
+                text = " ".join(shlex.quote(c) for c in cmd)
+                print(f"\n[{stage}] {text}", flush=True)
+                t0 = time.monotonic()
+                code = subprocess.Popen(cmd, cwd=ROOT, env=env).wait()
+                with lock:
+                    log.setdefault(stage, []).append({"command": text, "seconds": round(time.monotonic() - t0, 1),
+                                                      "threads": env.get("OMP_NUM_THREADS", "all"), "exit": code})
+                    if code:
+                        (stopped if code in (128 + 2, 128 + 15) else failed).append(stage)
+                if code:
+                    break
+
+    threads = [threading.Thread(target=slot) for _ in range(max(1, min(k, len(chains))))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
     problems = ([f"stage {', '.join(failed)} failed"] if failed else []) + \
         ([f"stage {', '.join(stopped)} stopped: rerun to resume"] if stopped else [])
     if problems:
@@ -447,7 +501,8 @@ def _progress(run: Path, target: int) -> str:
     return f"{run.name}: step {step} of {target}" + (f" ({losses})" if losses else "") + pace
 
 
-def _status(runs: Path, batch: int, samples: int, ablation_steps: int, data_command: str) -> None:
+def _status(runs: Path, batch: int, samples: int, ablation_steps: int, data_command: str,
+            noise_ab: bool = False) -> None:
     """Print where every stage of the recipe stands (reads runs/ only; starts nothing)."""
     from ddfho.checkpoint import read_checkpoint, samples_seen
 
@@ -464,11 +519,14 @@ def _status(runs: Path, batch: int, samples: int, ablation_steps: int, data_comm
         print(f"  test evaluation {what}: {'done' if (out / 'report.json').is_file() else 'not yet'}")
     for n in ABLATIONS:
         run = runs / f"abl-{n}"
+        if n not in _ablation_names(noise_ab) and not run.is_dir():
+            print(f"{run.name}: trained only with --noise-ab")
+            continue
         print(_progress(run, ablation_steps))
         done = [d.name for d in sorted(run.glob("eval-test*-step*")) if (d / "report.json").is_file()]
         cals = [c.name for c in sorted((run / "checkpoints").glob("calibrated-*.pt"))] if run.is_dir() else []
         print(f"  calibrated: {', '.join(cals) or 'not yet'}; evaluations: {', '.join(done) or 'none yet'}")
-    tables = [t.name for t in (runs / "compare.md", runs / "ablations.md", *sorted(runs.glob("pose-noise-ab-sigma*.md")))
+    tables = [t.name for t in (runs / "compare.md", runs / "ablations.md", runs / "pose-noise.md", *sorted(runs.glob("pose-noise-ab-sigma*.md")))
               if t.is_file()]
     print(f"comparison tables: {', '.join(tables) or 'none yet'}")
 
@@ -492,6 +550,8 @@ def main(argv=None) -> int:
                    help="val samples the thresholds are calibrated on and the export is gated on")
     p.add_argument("--noise-limit", type=int, default=100, help="test samples of each pose-noise evaluation")
     p.add_argument("--ablation-limit", type=int, default=200, help="test samples of each ablation's evaluation")
+    p.add_argument("--noise-ab", action="store_true",
+                   help="also train the pose-noise A/B's other arm (a full model trained with noise on its input pose)")
     p.add_argument("--export-margin", type=float, default=0.01,
                    help="val points F@5mm gain over the shipped model needed to export (smaller gains are noise)")
     p.add_argument("--only", nargs="+", choices=STAGES, help="run only these stages")
@@ -512,7 +572,8 @@ def main(argv=None) -> int:
     if args.status:
         from ddfho.config import load_config
 
-        _status(runs, int(load_config(cfg).train.batch_size), args.samples, args.ablation_steps, data_command)
+        _status(runs, int(load_config(cfg).train.batch_size), args.samples, args.ablation_steps, data_command,
+                args.noise_ab)
         return 0
     data_arg = args.data  # the folder the trainings read, as the exported model records it
     runs.mkdir(parents=True, exist_ok=True)
@@ -592,34 +653,25 @@ def main(argv=None) -> int:
             if noisy:
                 _run_together(noisy, log)
         if "ablations" in stages:
-            # each group is trained, calibrated and evaluated before the next trains, so the
-            # first models' figures (the pose-noise A/B) do not wait for the last ones' training;
-            # the models already trained form a group of their own, so that the ones still to
-            # train pair up k at a time (a finished one must not hold a training's slot)
-            names, alim = list(ABLATIONS), lim // 2
+            names, alim = _ablation_names(args.noise_ab), lim // 2
+
+            def chain(n: str):
+                """One ablation's jobs: train to the budget, calibrate on val, evaluate on test."""
+                run = runs / f"abl-{n}"
+                if _steps_done(run) < args.ablation_steps:
+                    yield _train_cmd(cfg, data, run, args.ablation_steps, ABLATIONS[n]), f"ablation-{n}"
+                if not _calibrated(run, alim).is_file():
+                    yield _calibrate_cmd(run / "checkpoints" / "last.pt", data, _calibrated(run, alim), alim), \
+                        f"ablation-calibrate-{n}"
+                for sigma in (None, *(NOISE_SIGMAS if n in NOISE_AB else ())):
+                    out = _eval_dir(run, f"eval-test-noise{sigma}" if sigma else "eval-test")
+                    if not (out / "report.json").is_file():
+                        yield (_evaluate_cmd(_calibrated(run, alim), data, out, args.quality, args.ablation_limit, sigma),
+                               f"ablation-eval-{n}" + (f"-noise{sigma}" if sigma else ""))
+
+            # the models already trained first (their evaluations are short), then the trainings
             trained = [n for n in names if _steps_done(runs / f"abl-{n}") >= args.ablation_steps]
-            pending = [n for n in names if n not in trained]
-            groups = ([trained] if trained else []) + [pending[i:i + k] for i in range(0, len(pending), k)]
-            for group in groups:
-                pair = [(_train_cmd(cfg, data, runs / f"abl-{n}", args.ablation_steps, ABLATIONS[n]), f"ablation-{n}")
-                        for n in group if _steps_done(runs / f"abl-{n}") < args.ablation_steps]
-                if pair:
-                    _run_together(pair, log)
-                cals = [(_calibrate_cmd(runs / f"abl-{n}" / "checkpoints" / "last.pt", data,
-                                        _calibrated(runs / f"abl-{n}", alim), alim), f"ablation-calibrate-{n}")
-                        for n in group if not _calibrated(runs / f"abl-{n}", alim).is_file()]
-                for j in range(0, len(cals), k):
-                    _run_together(cals[j:j + k], log)
-                ev = []
-                for n in group:
-                    for sigma in (None, *(NOISE_SIGMAS if n in NOISE_AB else ())):
-                        out = _eval_dir(runs / f"abl-{n}", f"eval-test-noise{sigma}" if sigma else "eval-test")
-                        if not (out / "report.json").is_file():
-                            ev.append((_evaluate_cmd(_calibrated(runs / f"abl-{n}", alim), data, out, args.quality,
-                                                     args.ablation_limit, sigma),
-                                       f"ablation-eval-{n}" + (f"-noise{sigma}" if sigma else "")))
-                for j in range(0, len(ev), k):
-                    _run_together(ev[j:j + k], log)
+            _run_chains([chain(n) for n in trained + [n for n in names if n not in trained]], k, log)
         if "compare" in stages:
             # each table is made once all its reports exist, so the early ones (the pose-noise
             # A/B) do not wait for the SDF baseline's last step
@@ -632,7 +684,13 @@ def main(argv=None) -> int:
             _compare_table("the ablation table", {f"{n} points": (_eval_dir(runs / f"abl-{n}"), "DDF-HO (DDF points)")
                                                   for n in PAPER_ABLATIONS}, "full points", runs / "ablations.md", log,
                            "compare-ablations")
-            for sigma in ("0", *NOISE_SIGMAS):
+            full = runs / "abl-full"
+            _compare_table("the full model under hand-pose noise", {
+                f"sigma {sigma} {what}": (_eval_dir(full, "eval-test" if sigma == "0" else f"eval-test-noise{sigma}"),
+                                          method)
+                for sigma in ("0", *NOISE_SIGMAS) for what, method in (("points", "DDF-HO (DDF points)"), ("mesh", None))},
+                "sigma 0 points", runs / "pose-noise.md", log, "compare-pose-noise")
+            for sigma in ("0", *NOISE_SIGMAS) if args.noise_ab else ():
                 name = "eval-test" if sigma == "0" else f"eval-test-noise{sigma}"
                 reports = {}
                 for n in NOISE_AB:

@@ -1,0 +1,65 @@
+"""The long-run recipe's scheduler (``bench/default_model.py``, ``_run_chains``): the ablations'
+train -> calibrate -> evaluate chains run k at a time, a freed slot takes the next chain at once,
+and one chain's failure does not stop the others."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+RECIPE = Path(__file__).resolve().parents[2] / "bench" / "default_model.py"
+
+
+@pytest.fixture(scope="module")
+def recipe():
+    spec = importlib.util.spec_from_file_location("default_model_recipe", RECIPE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _job(journal: Path, name: str, *, sleep: float = 0.0, code: int = 0) -> tuple[list[str], str]:
+    """A command that waits ``sleep`` s, appends ``name`` and its OMP_NUM_THREADS to ``journal``, exits ``code``."""
+    script = (f"import os, time; time.sleep({sleep}); "
+              f"open({str(journal)!r}, 'a').write({name!r} + ' ' + os.environ.get('OMP_NUM_THREADS', 'all') + '\\n'); "
+              f"raise SystemExit({code})")
+    return [sys.executable, "-c", script], name
+
+
+def _lines(journal: Path) -> list[str]:
+    return journal.read_text().split() if journal.is_file() else []
+
+
+def test_a_freed_slot_takes_the_next_chain_while_the_long_one_runs(recipe, tmp_path):
+    journal, log = tmp_path / "journal", {}
+    long_chain = iter([_job(journal, "long", sleep=3.0)])
+    short_chain = iter([_job(journal, "short1"), _job(journal, "short2")])
+    third = iter([_job(journal, "third")])
+    recipe._run_chains([long_chain, short_chain, third], 2, log)
+    names = _lines(journal)[::2]
+    assert names == ["short1", "short2", "third", "long"]
+    assert set(_lines(journal)[1::2]) == {"1"}, "side by side, each job gets one torch thread"
+    assert [e["exit"] for stage in ("long", "short1", "short2", "third") for e in log[stage]] == [0, 0, 0, 0]
+
+
+def test_a_chain_makes_its_next_job_only_after_the_last_ended(recipe, tmp_path):
+    journal = tmp_path / "journal"
+
+    def chain():
+        yield _job(journal, "train")
+        # what a calibration's name needs: the state the training left
+        yield _job(journal, f"calibrate-after-{len(_lines(journal)) // 2}")
+
+    recipe._run_chains([chain()], 2, {})
+    assert _lines(journal) == ["train", "all", "calibrate-after-1", "all"], "one chain alone keeps all threads"
+
+
+def test_a_failed_job_ends_its_own_chain_only(recipe, tmp_path):
+    journal = tmp_path / "journal"
+    failing = iter([_job(journal, "bad", code=1), _job(journal, "after-bad")])
+    stopped = iter([_job(journal, "stopped", code=143), _job(journal, "after-stopped")])
+    fine = iter([_job(journal, "good", sleep=0.5), _job(journal, "good2")])
+    with pytest.raises(SystemExit, match=r"stage bad failed; stage stopped stopped: rerun to resume"):
+        recipe._run_chains([failing, stopped, fine], 2, {})
+    assert sorted(_lines(journal)[::2]) == ["bad", "good", "good2", "stopped"]
