@@ -78,16 +78,16 @@ PAPER_ABLATIONS = ("full", "no-rfa", "no-ihf", "no-sym")
 #: The full model is evaluated under noise whether or not the A/B's other arm is trained.
 NOISE_AB = ("full", "train-noise0.1")
 NOISE_SIGMAS = ("0.1", "0.5")
-
-
-def _ablation_names(noise_ab: bool) -> list[str]:
-    """The ablation models the recipe trains: the paper's, and the A/B's other arm with ``noise_ab``."""
-    return [n for n in ABLATIONS if n in PAPER_ABLATIONS or noise_ab]
 #: The cool-down branch's learning rate: warmed up again, then linearly to 0.
 COOL_SETS = ("train.lr_schedule=linear", "train.warmup_steps=20", "train.lr_final=0")
 #: One shipped example per category: the first test-split sample whose object is at
 #: least 80 % visible (a rule, so the examples are not picked by how well they come out).
 EXAMPLE_CATEGORIES = ("bottle", "can", "camera", "knife")
+
+
+def _ablation_names(noise_ab: bool) -> list[str]:
+    """The ablation models the recipe trains: the paper's, and the A/B's other arm with ``noise_ab``."""
+    return [n for n in ABLATIONS if n in PAPER_ABLATIONS or noise_ab]
 
 
 def export_examples(data: Path) -> list[str]:
@@ -526,8 +526,8 @@ def _status(runs: Path, batch: int, samples: int, ablation_steps: int, data_comm
         done = [d.name for d in sorted(run.glob("eval-test*-step*")) if (d / "report.json").is_file()]
         cals = [c.name for c in sorted((run / "checkpoints").glob("calibrated-*.pt"))] if run.is_dir() else []
         print(f"  calibrated: {', '.join(cals) or 'not yet'}; evaluations: {', '.join(done) or 'none yet'}")
-    tables = [t.name for t in (runs / "compare.md", runs / "ablations.md", runs / "pose-noise.md", *sorted(runs.glob("pose-noise-ab-sigma*.md")))
-              if t.is_file()]
+    tables = [t.name for t in (runs / "compare.md", runs / "ablations.md", runs / "pose-noise.md",
+                               *sorted(runs.glob("pose-noise-ab-sigma*.md"))) if t.is_file()]
     print(f"comparison tables: {', '.join(tables) or 'none yet'}")
 
 
