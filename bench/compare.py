@@ -5,7 +5,8 @@ ablations, pose noise), from the ``report.json`` files ``ddfho evaluate`` writes
         [--report "DDF-HO points=runs/ddf/eval#DDF-HO (DDF points)"] [--baseline SDF] [-o docs/images/ddf_vs_sdf.png]
 
 Prints Markdown: overall F-5 / F-10 / CD x1e4 per method with the paper's ObMan rows
-for reference, and the per-category table; writes the per-category chart.  With
+for reference (``--paper``: its main table, its ablation table or its pose-noise table), and
+the per-category table; writes the per-category chart.  With
 ``--baseline NAME``, also each other method's paired differences against that one,
 sample by sample, with bootstrap intervals (:mod:`ddfho.metrics.paired`; the reports'
 ``samples.csv``, the mesh columns, or the points columns for "#... (DDF points)").
@@ -71,7 +72,7 @@ def paired_tables(specs: list[str], baseline: str, seed: int = 0) -> str:
 
 
 def main(argv=None) -> int:
-    from ddfho.reports import PAPER_OBMAN, compare_methods, render_chart
+    from ddfho.reports import PAPER_TABLES, compare_methods, render_chart
     from ddfho.io_utils import atomic_path
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -80,11 +81,13 @@ def main(argv=None) -> int:
     p.add_argument("--title", default="")
     p.add_argument("--markdown", help="also write the tables to this file")
     p.add_argument("--baseline", metavar="NAME", help="also print the others' paired differences against this report")
+    p.add_argument("--paper", choices=sorted(PAPER_TABLES), default="main",
+                   help="which of the paper's ObMan tables to show for reference (default: its main table)")
     args = p.parse_args(argv)
     summaries = load_summaries(args.report)
     text = compare_methods(summaries)
     text += "\n| Paper, ObMan test (reference) | F-5 ↑ | F-10 ↑ | CD x1e4 ↓ |\n|---|---:|---:|---:|\n"
-    for name, v in PAPER_OBMAN.items():
+    for name, v in PAPER_TABLES[args.paper].items():
         text += f"| {name} | {v['f@5mm']:.2f} | {v['f@10mm']:.2f} | {v['cd_x1e4']:.2f} |\n"
     if args.baseline:
         text += "\n" + paired_tables(args.report, args.baseline)

@@ -683,13 +683,13 @@ def main(argv=None) -> int:
                 ["-o", str(ROOT / "docs" / "images" / "ddf_vs_sdf.png")])
             _compare_table("the ablation table", {f"{n} points": (_eval_dir(runs / f"abl-{n}"), "DDF-HO (DDF points)")
                                                   for n in PAPER_ABLATIONS}, "full points", runs / "ablations.md", log,
-                           "compare-ablations")
+                           "compare-ablations", ["--paper", "ablation"])
             full = runs / "abl-full"
             _compare_table("the full model under hand-pose noise", {
                 f"sigma {sigma} {what}": (_eval_dir(full, "eval-test" if sigma == "0" else f"eval-test-noise{sigma}"),
                                           method)
                 for sigma in ("0", *NOISE_SIGMAS) for what, method in (("points", "DDF-HO (DDF points)"), ("mesh", None))},
-                "sigma 0 points", runs / "pose-noise.md", log, "compare-pose-noise")
+                "sigma 0 points", runs / "pose-noise.md", log, "compare-pose-noise", ["--paper", "noise"])
             for sigma in ("0", *NOISE_SIGMAS) if args.noise_ab else ():
                 name = "eval-test" if sigma == "0" else f"eval-test-noise{sigma}"
                 reports = {}

@@ -24,13 +24,31 @@ from pathlib import Path
 from ddfho.errors import DdfhoError
 from ddfho.io_utils import atomic_path
 
-__all__ = ["PAPER_OBMAN", "summarise", "compare_methods", "write_report", "render_chart"]
+__all__ = ["PAPER_OBMAN", "PAPER_ABLATION_OBMAN", "PAPER_NOISE_OBMAN", "PAPER_TABLES", "summarise", "compare_methods",
+           "write_report", "render_chart"]
 
 #: ObMan test figures from the paper (F-5, F-10, CD x 1e4), for reference only.
 PAPER_OBMAN = {
     "DDF-HO (paper)": {"f@5mm": 0.55, "f@10mm": 0.67, "cd_x1e4": 0.14},
     "IHOI (paper)": {"f@5mm": 0.42, "f@10mm": 0.63, "cd_x1e4": 1.02},
 }
+#: The paper's ablation table on ObMan (its Table 4), cumulative: each row adds one part.
+#: Our ablations leave one part out of the full model instead; "no SYM" is its third row.
+PAPER_ABLATION_OBMAN = {
+    "SDF baseline (IHOI, paper)": {"f@5mm": 0.42, "f@10mm": 0.63, "cd_x1e4": 1.02},
+    "DDF, no RFA, no IHF, no SYM (paper)": {"f@5mm": 0.45, "f@10mm": 0.60, "cd_x1e4": 0.22},
+    "+ RFA (paper)": {"f@5mm": 0.50, "f@10mm": 0.64, "cd_x1e4": 0.17},
+    "+ RFA + IHF, i.e. no SYM (paper)": {"f@5mm": 0.55, "f@10mm": 0.67, "cd_x1e4": 0.14},
+    "+ RFA + IHF + SYM, the full model (paper)": {"f@5mm": 0.57, "f@10mm": 0.68, "cd_x1e4": 0.13},
+}
+#: The paper's hand-pose noise table on ObMan (its Table 5), the rows from the true pose.
+PAPER_NOISE_OBMAN = {
+    "true pose (paper)": {"f@5mm": 0.59, "f@10mm": 0.70, "cd_x1e4": 0.10},
+    "true pose + sigma 0.1 (paper)": {"f@5mm": 0.58, "f@10mm": 0.69, "cd_x1e4": 0.11},
+    "true pose + sigma 0.5 (paper)": {"f@5mm": 0.51, "f@10mm": 0.63, "cd_x1e4": 0.16},
+}
+#: The paper's reference rows by table name (``bench/compare.py --paper``).
+PAPER_TABLES = {"main": PAPER_OBMAN, "ablation": PAPER_ABLATION_OBMAN, "noise": PAPER_NOISE_OBMAN}
 
 _SKIP = {"category", "id", "sample_id", "name"}
 _COLUMNS = (("f@5mm", "F-5"), ("f@10mm", "F-10"), ("cd_x1e4", "CD x1e4"))
