@@ -19,10 +19,15 @@ def recipe():
     return module
 
 
-def _job(journal: Path, name: str, *, sleep: float = 0.0, code: int = 0) -> tuple[list[str], str]:
-    """A command that waits ``sleep`` s, appends ``name`` and its OMP_NUM_THREADS to ``journal``, exits ``code``."""
-    script = (f"import os, time; time.sleep({sleep}); "
-              f"open({str(journal)!r}, 'a').write({name!r} + ' ' + os.environ.get('OMP_NUM_THREADS', 'all') + '\\n'); "
+def _job(journal: Path, name: str, *, after: str = "", code: int = 0) -> tuple[list[str], str]:
+    """A command that waits until ``after`` is in ``journal`` (at most 60 s, else exits 3), then
+    appends ``name`` and its OMP_NUM_THREADS to ``journal`` and exits ``code``."""
+    script = (f"import os, time, pathlib\n"
+              f"j = pathlib.Path({str(journal)!r}); end = time.monotonic() + 60\n"
+              f"while {after!r} and {after!r} not in (j.read_text().split() if j.is_file() else []):\n"
+              f"    if time.monotonic() > end: raise SystemExit(3)\n"
+              f"    time.sleep(0.05)\n"
+              f"open(j, 'a').write({name!r} + ' ' + os.environ.get('OMP_NUM_THREADS', 'all') + '\\n')\n"
               f"raise SystemExit({code})")
     return [sys.executable, "-c", script], name
 
@@ -33,7 +38,9 @@ def _lines(journal: Path) -> list[str]:
 
 def test_a_freed_slot_takes_the_next_chain_while_the_long_one_runs(recipe, tmp_path):
     journal, log = tmp_path / "journal", {}
-    long_chain = iter([_job(journal, "long", sleep=3.0)])
+    # "long" ends only once "third" ran: a scheduler that made "third" wait for a free slot
+    # behind it would fail here (exit 3 after 60 s), whatever the machine's speed
+    long_chain = iter([_job(journal, "long", after="third")])
     short_chain = iter([_job(journal, "short1"), _job(journal, "short2")])
     third = iter([_job(journal, "third")])
     recipe._run_chains([long_chain, short_chain, third], 2, log)
@@ -59,7 +66,7 @@ def test_a_failed_job_ends_its_own_chain_only(recipe, tmp_path):
     journal = tmp_path / "journal"
     failing = iter([_job(journal, "bad", code=1), _job(journal, "after-bad")])
     stopped = iter([_job(journal, "stopped", code=143), _job(journal, "after-stopped")])
-    fine = iter([_job(journal, "good", sleep=0.5), _job(journal, "good2")])
+    fine = iter([_job(journal, "good"), _job(journal, "good2")])
     with pytest.raises(SystemExit, match=r"stage bad failed; stage stopped stopped: rerun to resume"):
         recipe._run_chains([failing, stopped, fine], 2, {})
     assert sorted(_lines(journal)[::2]) == ["bad", "good", "good2", "stopped"]
