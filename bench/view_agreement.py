@@ -10,9 +10,10 @@ Prints, for the hits above the points' threshold:
 - the along-ray error (true distance - predicted, mm) by visibility, and the share of hits whose ray
   misses the object, on the first ``--calibration`` samples and on the rest (a visibility-dependent
   depth bias, if there were one, would show as a median away from 0 and could be calibrated there);
-- for the rest: the error along the true surface's normal (mm, positive inside) of each hit, paired
-  with the nearest hit of *another* view at the same true surface point (within 2 mm), their
-  correlation, and the share within 5 mm of one view, of the two views' mean, and of either view.
+- for the rest: each hit's error along the true surface's normal (mm, positive inside), by how
+  squarely its ray meets the surface; then paired with the nearest hit of *another* view at the
+  same true surface point (within 2 mm): their correlation, and the share within 5 mm of one
+  view, of the two views' mean, and of either view.
   A single surface through the hits can do at best about what the views' mean does; a point cloud
   reaches the true surface when either view does.
 """
@@ -27,6 +28,8 @@ import numpy as np
 
 #: Visibility bins of the first table (their lower edge starts at the points' threshold).
 VIS_EDGES = (0.7, 0.8, 0.9, 0.95, 0.97, 0.99, 1.01)
+#: Bins of |cos| between a hit's ray and the true surface normal (the incidence table).
+INCIDENCE_EDGES = (0.0, 0.3, 0.5, 0.7, 0.85, 1.01)
 #: Two hits of different views count as one true surface point within this distance (m).
 SAME_POINT_M = 0.002
 #: Millimetres per metre (the cache's true object is in metres).
@@ -118,7 +121,17 @@ def main(argv=None) -> int:
         print(f"\nalong-ray error, {name}\n\n| visibility | share of hits | rays that miss | true - predicted, "
               "mm: p10 / p25 / median / p75 / p90 |\n|---|---:|---:|---|")
         print("\n".join(depth_table(loaded[name], threshold)))
-    a, b = view_pairs(loaded[list(halves)[-1]], threshold)
+    rest = loaded[list(halves)[-1]]
+    print(f"\nnormal error by incidence, {list(halves)[-1]}\n\n| abs cos(ray, true normal) | share of hits | "
+          "median abs normal error, mm | within 5 mm |\n|---|---:|---:|---:|")
+    keep = [s["hit"] & (s["vis"] > threshold) for s in rest]
+    cos = np.concatenate([s["cos"][k] for s, k in zip(rest, keep)])
+    err = np.concatenate([((s["pred"] - s["true"]) * s["cos"] * MM)[k] for s, k in zip(rest, keep)])
+    for lo, hi in zip(INCIDENCE_EDGES[:-1], INCIDENCE_EDGES[1:]):
+        m = (cos >= lo) & (cos < hi)
+        print(f"| {lo:.2f}-{min(hi, 1):.2f} | {m.mean():.2f} | {np.median(np.abs(err[m])):.2f} | "
+              f"{(np.abs(err[m]) < 5).mean():.3f} |")
+    a, b = view_pairs(rest, threshold)
     within = lambda e: (np.abs(e) < 5).mean()  # noqa: E731
     print(f"\nviews at the same true point ({len(a):,} pairs): correlation of their normal errors {np.corrcoef(a, b)[0, 1]:.2f}; "
           f"median |error| {np.median(np.abs(a)):.2f} mm (signed {np.median(a):+.2f}, p10 / p90 "
