@@ -161,8 +161,9 @@ def _run_chains(chains: list, k: int, log: dict) -> None:
     the last one ended (an ablation's calibration is named by the step its training left).
     A slot that ends a chain takes the next one, so a model trained early is calibrated and
     evaluated while its partner still trains, and the next training starts at once. One
-    torch thread each when more than one chain runs. A job that fails or is stopped ends its
-    own chain only; the others run on, and then SystemExit names the stages.
+    torch thread each when more than one chain runs. A job that fails ends its own chain
+    only; the others run on. A job stopped by SIGINT or SIGTERM (Ctrl-C, the group's stop)
+    starts no further job anywhere. Then SystemExit names the stages.
     """
     import threading
 
@@ -172,10 +173,13 @@ def _run_chains(chains: list, k: int, log: dict) -> None:
     def slot() -> None:
         while True:
             with lock:
-                if not todo:
+                if not todo or stopped:
                     return
                 chain = todo.pop(0)
             for cmd, stage in chain:
+                with lock:
+                    if stopped:
+                        return
                 text = " ".join(shlex.quote(c) for c in cmd)
                 print(f"\n[{stage}] {text}", flush=True)
                 t0 = time.monotonic()

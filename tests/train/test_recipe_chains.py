@@ -65,8 +65,19 @@ def test_a_chain_makes_its_next_job_only_after_the_last_ended(recipe, tmp_path):
 def test_a_failed_job_ends_its_own_chain_only(recipe, tmp_path):
     journal = tmp_path / "journal"
     failing = iter([_job(journal, "bad", code=1), _job(journal, "after-bad")])
-    stopped = iter([_job(journal, "stopped", code=143), _job(journal, "after-stopped")])
     fine = iter([_job(journal, "good"), _job(journal, "good2")])
-    with pytest.raises(SystemExit, match=r"stage bad failed; stage stopped stopped: rerun to resume"):
-        recipe._run_chains([failing, stopped, fine], 2, {})
-    assert sorted(_lines(journal)[::2]) == ["bad", "good", "good2", "stopped"]
+    later = iter([_job(journal, "later")])
+    with pytest.raises(SystemExit, match=r"^stage bad failed$"):
+        recipe._run_chains([failing, fine, later], 2, {})
+    assert sorted(_lines(journal)[::2]) == ["bad", "good", "good2", "later"]
+
+
+@pytest.mark.parametrize("code", [130, 143])
+def test_a_stopped_job_starts_nothing_more(recipe, tmp_path, code):
+    """Ctrl-C or the group's SIGTERM: the queued chains and the chain's next job wait for the rerun."""
+    journal = tmp_path / "journal"
+    stopped = iter([_job(journal, "stopped", code=code), _job(journal, "after-stopped")])
+    queued = iter([_job(journal, "queued")])
+    with pytest.raises(SystemExit, match=r"^stage stopped stopped: rerun to resume$"):
+        recipe._run_chains([stopped, queued], 1, {})
+    assert _lines(journal)[::2] == ["stopped"]
