@@ -132,26 +132,10 @@ def _compare_table(title: str, reports: dict[str, tuple[Path, str | None]], base
 
 
 def _run_together(jobs: list[tuple[list[str], str]], log: dict) -> None:
-    """Run the commands side by side, one torch thread each when there are several (two
-    single-threaded jobs use 2 cores better than one job on two threads), and wait."""
-    env = dict(os.environ, **({"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"} if len(jobs) > 1 else {}))
-    started = []
-    for cmd, stage in jobs:
-        text = " ".join(shlex.quote(c) for c in cmd)
-        print(f"\n[{stage}] {text}", flush=True)
-        started.append((subprocess.Popen(cmd, cwd=ROOT, env=env), text, stage, time.monotonic()))
-    failed, stopped = [], []
-    for proc, text, stage, t0 in started:
-        if proc.wait() in (128 + 2, 128 + 15):  # ddfho train stopped by SIGINT / SIGTERM, last.pt written
-            stopped.append(stage)
-        elif proc.returncode != 0:
-            failed.append(stage)
-        log.setdefault(stage, []).append({"command": text, "seconds": round(time.monotonic() - t0, 1),
-                                          "threads": env.get("OMP_NUM_THREADS", "all"), "exit": proc.returncode})
-    problems = ([f"stage {', '.join(failed)} failed"] if failed else []) + \
-        ([f"stage {', '.join(stopped)} stopped: rerun to resume"] if stopped else [])
-    if problems:
-        raise SystemExit("; ".join(problems))
+    """Run the ``(command, stage)`` jobs side by side and wait: each is a chain of one job (see
+    ``_run_chains``), one torch thread each when there are several (two single-threaded jobs use
+    2 cores better than one job on two threads)."""
+    _run_chains([iter([job]) for job in jobs], len(jobs), log)
 
 
 def _run_chains(chains: list, k: int, log: dict) -> None:

@@ -1,6 +1,6 @@
-"""The long-run recipe's scheduler (``bench/default_model.py``, ``_run_chains``): the ablations'
-train -> calibrate -> evaluate chains run k at a time, a freed slot takes the next chain at once,
-and one chain's failure does not stop the others."""
+"""The long-run recipe's scheduler (``bench/default_model.py``, ``_run_chains`` and
+``_run_together``): the ablations' train -> calibrate -> evaluate chains run k at a time, a freed
+slot takes the next chain at once, and one chain's failure does not stop the others."""
 
 import importlib.util
 import sys
@@ -50,8 +50,9 @@ def test_a_freed_slot_takes_the_next_chain_while_the_long_one_runs(recipe, tmp_p
     assert [e["exit"] for stage in ("long", "short1", "short2", "third") for e in log[stage]] == [0, 0, 0, 0]
 
 
-def test_a_chain_makes_its_next_job_only_after_the_last_ended(recipe, tmp_path):
+def test_a_chain_makes_its_next_job_only_after_the_last_ended(recipe, tmp_path, monkeypatch):
     journal = tmp_path / "journal"
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)  # what a lone job inherits is the caller's
 
     def chain():
         yield _job(journal, "train")
@@ -81,3 +82,19 @@ def test_a_stopped_job_starts_nothing_more(recipe, tmp_path, code):
     with pytest.raises(SystemExit, match=r"^stage stopped stopped: rerun to resume$"):
         recipe._run_chains([stopped, queued], 1, {})
     assert _lines(journal)[::2] == ["stopped"]
+
+
+def test_jobs_run_together_all_start_at_once_and_every_problem_is_named(recipe, tmp_path):
+    """``_run_together``: the trainings and evaluations that run as one group (each waits for a
+    job listed after it, so any of them held back for a free slot would fail with exit 3)."""
+    journal, log = tmp_path / "journal", {}
+    jobs = [_job(journal, "a", after="c"), _job(journal, "b", after="a"), _job(journal, "c")]
+    recipe._run_together(jobs, log)
+    assert _lines(journal)[::2] == ["c", "a", "b"]
+    assert set(_lines(journal)[1::2]) == {"1"}
+    assert sorted(log) == ["a", "b", "c"] and all(log[s][0]["exit"] == 0 for s in log)
+
+    with pytest.raises(SystemExit, match=r"^stage bad failed; stage halted stopped: rerun to resume$"):
+        recipe._run_together([_job(tmp_path / "j2", "bad", code=1),
+                              _job(tmp_path / "j2", "halted", code=143)], {})
+    assert sorted(_lines(tmp_path / "j2")[::2]) == ["bad", "halted"]
