@@ -514,7 +514,8 @@ def _status(runs: Path, batch: int, samples: int, ablation_steps: int, data_comm
         done = [d.name for d in sorted(run.glob("eval-test*-step*")) if (d / "report.json").is_file()]
         cals = [c.name for c in sorted((run / "checkpoints").glob("calibrated-*.pt"))] if run.is_dir() else []
         print(f"  calibrated: {', '.join(cals) or 'not yet'}; evaluations: {', '.join(done) or 'none yet'}")
-    tables = [t.name for t in (runs / "compare.md", runs / "ablations.md", runs / "pose-noise.md",
+    tables = [t.name for t in (runs / "compare.md", runs / "ablations.md", runs / "ablations-mesh.md",
+                               runs / "pose-noise.md",
                                *sorted(runs.glob("pose-noise-ab-sigma*.md"))) if t.is_file()]
     print(f"comparison tables: {', '.join(tables) or 'none yet'}")
 
@@ -672,6 +673,10 @@ def main(argv=None) -> int:
             _compare_table("the ablation table", {f"{n} points": (_eval_dir(runs / f"abl-{n}"), "DDF-HO (DDF points)")
                                                   for n in PAPER_ABLATIONS}, "full points", runs / "ablations.md", log,
                            "compare-ablations", ["--paper", "ablation"])
+            # the same models' meshes (what `ddfho reconstruct` gives; the paper scores its points only)
+            _compare_table("the ablation table's meshes", {f"{n} mesh": (_eval_dir(runs / f"abl-{n}"), None)
+                                                           for n in PAPER_ABLATIONS}, "full mesh",
+                           runs / "ablations-mesh.md", log, "compare-ablations-mesh")
             full = runs / "abl-full"
             _compare_table("the full model under hand-pose noise", {
                 f"sigma {sigma} {what}": (_eval_dir(full, "eval-test" if sigma == "0" else f"eval-test-noise{sigma}"),
