@@ -475,7 +475,7 @@ def _progress(run: Path, target: int) -> str:
     rows = list(csv.DictReader((run / "metrics.csv").open())) if (run / "metrics.csv").is_file() else []
     val = {r["split"]: r for r in rows if r["split"] in ("val", "val_ema")}
     losses = ", ".join(f"{name} {float(val[split]['loss']):.4f} at {val[split]['step']}"
-                       for name, split in (("val", "val"), ("weight average", "val_ema")) if split in val)
+                       for name, split in (("val loss", "val"), ("weight average's", "val_ema")) if split in val)
     # a sitting's seconds count up from its start: the rate is taken within the last one
     train = [(int(r["step"]), float(r["seconds"])) for r in rows if r["split"] == "train" and r["seconds"]]
     recent = train[-1:]
