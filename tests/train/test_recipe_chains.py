@@ -94,7 +94,8 @@ def test_jobs_run_together_all_start_at_once_and_every_problem_is_named(recipe, 
     assert set(_lines(journal)[1::2]) == {"1"}
     assert sorted(log) == ["a", "b", "c"] and all(log[s][0]["exit"] == 0 for s in log)
 
+    # "halted" ends only after "bad" ran, so its stop cannot come before "bad" has started
     with pytest.raises(SystemExit, match=r"^stage bad failed; stage halted stopped: rerun to resume$"):
         recipe._run_together([_job(tmp_path / "j2", "bad", code=1),
-                              _job(tmp_path / "j2", "halted", code=143)], {})
+                              _job(tmp_path / "j2", "halted", after="bad", code=143)], {})
     assert sorted(_lines(tmp_path / "j2")[::2]) == ["bad", "halted"]
